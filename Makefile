@@ -1,0 +1,25 @@
+VENV ?= .venv
+PY = $(VENV)/bin/python
+
+.PHONY: venv demo test bench clean
+
+venv: $(VENV)/.installed
+
+$(VENV)/.installed: setup.py
+	test -x $(PY) || python3 -m venv $(VENV)
+	$(PY) -m pip install --upgrade pip
+	$(PY) -m pip install -e ".[ros,test]"
+	touch $@
+
+demo: venv
+	$(PY) -m corneal_cut_sim demo
+
+test: venv
+	$(PY) -m pytest -q
+
+bench: venv
+	$(PY) -m corneal_cut_sim bench
+
+clean:
+	rm -rf build/ install/ log/ .pytest_cache/ *.egg-info/ out/
+	find . -path ./$(VENV) -prune -o \( -name __pycache__ -o -name "*.nbi" -o -name "*.nbc" \) -print0 | xargs -0 rm -rf

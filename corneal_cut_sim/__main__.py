@@ -1,0 +1,3 @@
+from corneal_cut_sim.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,13 @@
+"""Explicit total-Lagrangian hex8 finite-element core (numba). No ROS, no I/O in kernels.
+
+Modules, one job each:
+    hex8       reference element: numbering, shape functions, quadrature, hourglass vectors
+    mesh       HexMesh container, structured generators, facet extraction, quality checks
+    material   exponential corneal material (paper Eq. 1-3) on the Hencky strain
+    eig3       symmetric 3x3 eigen-decomposition (scalar Jacobi, allocation-free)
+    kernels    element force, CSR gather, follower pressure, central-difference step
+    model      Model (flat arrays) and State, built from a mesh + material + loads
+    solver     ExplicitSolver: stable step, mass scaling, dynamic relaxation, energies
+    reference  slow NumPy reference of the internal force, to check the kernels
+"""
+from corneal_cut_sim.fe.errors import FEInputError, InstabilityError  # noqa: F401

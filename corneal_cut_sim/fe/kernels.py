@@ -1,0 +1,219 @@
+"""Numba kernels of the explicit step. Pure functions of flat arrays: no I/O, no allocation.
+
+Array shapes (nn nodes, ne elements, nq quadrature points, nf facets, nb prescribed dofs):
+    x, v, X (nn, 3) m, m/s; conn (ne, 8); dndx (ne, nq, 8, 3) 1/m; wdet (ne, nq) m^3;
+    gamma (ne, 4, 8) hourglass vectors (unused when nq == 8); fe (ne, 8, 3) N per element;
+    node_ptr (nn+1,), node_elem, node_local (8 ne,): CSR map node -> (element, local node).
+Sign convention: m a = f_ext - f_int.
+"""
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from corneal_cut_sim.fe.material import hencky_stress
+
+# status codes returned by advance()
+OK, INVERTED, DT_ABOVE_STABLE, NONFINITE, MAX_STEPS = 0, 1, 2, 3, 4
+# layout of the energy vector (J)
+EN_KIN, EN_INT, EN_EXT, EN_DAMP, EN_DEL, EN_STRAIN, EN_HG = 0, 1, 2, 3, 4, 5, 6
+N_EN = 7
+# layout of the scalar clock vector
+CK_T, CK_DT, CK_STEPS, CK_ALPHA, CK_DTCRIT = 0, 1, 2, 3, 4
+N_CK = 5
+
+
+@njit(parallel=True, cache=True)
+def element_forces(x, X, v, dt_prev, conn, dndx, wdet, gamma, hg_scale, char_len, rho_e,
+                   alive, params, fe, e_int, e_strain, sig_vm, dt_e):
+    """Internal force of every live element into fe; energies, von Mises stress, stable step.
+
+    Updates e_int (ne,) by the trapezoidal work of the element forces over the last step
+    (displacement v * dt_prev), e_strain (ne,) to the stored energy W V + hourglass energy,
+    sig_vm (ne,) to the largest von Mises Cauchy stress over quadrature points and dt_e (ne,) to
+    the element's critical step. Returns (dt_min, n_inverted, first_inverted, hourglass energy).
+    """
+    ne = conn.shape[0]
+    nq = dndx.shape[1]
+    dt_min = np.inf
+    n_inv = 0
+    first_inv = ne
+    e_hg = 0.0
+    for e in prange(ne):
+        if alive[e] == 0:
+            dt_e[e] = np.inf
+            continue
+        work_old = 0.0
+        for a in range(8):
+            n = conn[e, a]
+            work_old += fe[e, a, 0] * v[n, 0] + fe[e, a, 1] * v[n, 1] + fe[e, a, 2] * v[n, 2]
+            fe[e, a, 0] = 0.0
+            fe[e, a, 1] = 0.0
+            fe[e, a, 2] = 0.0
+        energy = 0.0
+        svm = 0.0
+        gmax = 0.0
+        mmax = 0.0
+        lmin = 1.0
+        bad = False
+        for q in range(nq):
+            f00 = f01 = f02 = f10 = f11 = f12 = f20 = f21 = f22 = 0.0
+            for a in range(8):
+                n = conn[e, a]
+                g0, g1, g2 = dndx[e, q, a, 0], dndx[e, q, a, 1], dndx[e, q, a, 2]
+                x0, x1, x2 = x[n, 0], x[n, 1], x[n, 2]
+                f00 += x0 * g0
+                f01 += x0 * g1
+                f02 += x0 * g2
+                f10 += x1 * g0
+                f11 += x1 * g1
+                f12 += x1 * g2
+                f20 += x2 * g0
+                f21 += x2 * g1
+                f22 += x2 * g2
+            s00, s11, s22, s01, s02, s12, w, svq, gt, mw, det, lam = hencky_stress(
+                f00, f01, f02, f10, f11, f12, f20, f21, f22, params)
+            if det <= 0.0:
+                bad = True
+            wq = wdet[e, q]
+            energy += w * wq
+            svm = max(svm, svq)
+            gmax = max(gmax, gt)
+            mmax = max(mmax, mw)
+            lmin = min(lmin, lam)
+            # P = F S, then fe_a = wq * P dN_a/dX
+            p00 = (f00 * s00 + f01 * s01 + f02 * s02) * wq
+            p01 = (f00 * s01 + f01 * s11 + f02 * s12) * wq
+            p02 = (f00 * s02 + f01 * s12 + f02 * s22) * wq
+            p10 = (f10 * s00 + f11 * s01 + f12 * s02) * wq
+            p11 = (f10 * s01 + f11 * s11 + f12 * s12) * wq
+            p12 = (f10 * s02 + f11 * s12 + f12 * s22) * wq
+            p20 = (f20 * s00 + f21 * s01 + f22 * s02) * wq
+            p21 = (f20 * s01 + f21 * s11 + f22 * s12) * wq
+            p22 = (f20 * s02 + f21 * s12 + f22 * s22) * wq
+            for a in range(8):
+                g0, g1, g2 = dndx[e, q, a, 0], dndx[e, q, a, 1], dndx[e, q, a, 2]
+                fe[e, a, 0] += p00 * g0 + p01 * g1 + p02 * g2
+                fe[e, a, 1] += p10 * g0 + p11 * g1 + p12 * g2
+                fe[e, a, 2] += p20 * g0 + p21 * g1 + p22 * g2
+        if bad:
+            n_inv += 1
+            first_inv = min(first_inv, e)
+        if nq == 1:
+            # Flanagan-Belytschko stiffness hourglass control on the displacement u = x - X
+            k = hg_scale[e] * gmax
+            ehg = 0.0
+            for m in range(4):
+                q0 = q1 = q2 = 0.0
+                for a in range(8):
+                    n = conn[e, a]
+                    g = gamma[e, m, a]
+                    q0 += g * (x[n, 0] - X[n, 0])
+                    q1 += g * (x[n, 1] - X[n, 1])
+                    q2 += g * (x[n, 2] - X[n, 2])
+                ehg += 0.5 * k * (q0 * q0 + q1 * q1 + q2 * q2)
+                for a in range(8):
+                    g = k * gamma[e, m, a]
+                    fe[e, a, 0] += g * q0
+                    fe[e, a, 1] += g * q1
+                    fe[e, a, 2] += g * q2
+            energy += ehg
+            e_hg += ehg
+        work_new = 0.0
+        for a in range(8):
+            n = conn[e, a]
+            work_new += fe[e, a, 0] * v[n, 0] + fe[e, a, 1] * v[n, 1] + fe[e, a, 2] * v[n, 2]
+        e_int[e] += 0.5 * dt_prev * (work_old + work_new)
+        e_strain[e] = energy
+        sig_vm[e] = svm
+        wave = math.sqrt(mmax / rho_e[e])
+        dte = char_len[e] * lmin / wave
+        dt_e[e] = dte
+        dt_min = min(dt_min, dte)
+    return dt_min, n_inv, first_inv, e_hg
+
+
+@njit(parallel=True, cache=True)
+def gather_nodal(fe, node_ptr, node_elem, node_local, out):
+    """out[n] = sum of fe[e, a] over the (e, a) pairs of node n (CSR), race-free. out (nn, 3)."""
+    for n in prange(out.shape[0]):
+        s0 = s1 = s2 = 0.0
+        for k in range(node_ptr[n], node_ptr[n + 1]):
+            e, a = node_elem[k], node_local[k]
+            s0 += fe[e, a, 0]
+            s1 += fe[e, a, 1]
+            s2 += fe[e, a, 2]
+        out[n, 0] = s0
+        out[n, 1] = s1
+        out[n, 2] = s2
+
+
+@njit(cache=True)
+def add_follower_pressure(x, facets, facet_elem, facet_p, scale, alive, f_ext):
+    """Add follower pressure forces of quad facets (nf, 4) to f_ext (nn, 3).
+
+    facet_p (nf,) nominal pressure in Pa, times ``scale``; positive pressure pushes against the
+    facet's outward normal. One-point rule: each node gets p * A / 4, A = (x2-x0) x (x3-x1) / 2.
+    """
+    for f in range(facets.shape[0]):
+        if alive[facet_elem[f]] == 0:
+            continue
+        i0, i1, i2, i3 = facets[f, 0], facets[f, 1], facets[f, 2], facets[f, 3]
+        d0 = x[i2, 0] - x[i0, 0]
+        d1 = x[i2, 1] - x[i0, 1]
+        d2 = x[i2, 2] - x[i0, 2]
+        e0 = x[i3, 0] - x[i1, 0]
+        e1 = x[i3, 1] - x[i1, 1]
+        e2 = x[i3, 2] - x[i1, 2]
+        c = -0.125 * facet_p[f] * scale  # -p * (1/2 cross) / 4
+        a0, a1, a2 = c * (d1 * e2 - d2 * e1), c * (d2 * e0 - d0 * e2), c * (d0 * e1 - d1 * e0)
+        for i in (i0, i1, i2, i3):
+            f_ext[i, 0] += a0
+            f_ext[i, 1] += a1
+            f_ext[i, 2] += a2
+
+
+@njit(cache=True)
+def interp(t, ts, vs):
+    """Piecewise-linear amplitude vs(t) from a table ts (k,) increasing, vs (k,); held at ends."""
+    if t <= ts[0]:
+        return vs[0]
+    k = ts.shape[0]
+    if t >= ts[k - 1]:
+        return vs[k - 1]
+    i = np.searchsorted(ts, t) - 1
+    w = (t - ts[i]) / (ts[i + 1] - ts[i])
+    return vs[i] * (1.0 - w) + vs[i + 1] * w
+
+
+@njit(cache=True)
+def delete_failed(x, v, conn, elem_mass, fail_stress, sig_vm, alive, node_nalive, mass, fe,
+                  e_int, en):
+    """Delete live elements whose von Mises stress reaches fail_stress (paper Eq. 4).
+
+    Removes their force and lumped mass; a node left with no live element becomes free (mass 0,
+    velocity 0). Their internal energy and the kinetic energy of the removed mass go to
+    en[EN_DEL]. Returns the number deleted.
+    """
+    nd = 0
+    for e in range(conn.shape[0]):
+        if alive[e] == 0 or sig_vm[e] < fail_stress:
+            continue
+        alive[e] = 0
+        nd += 1
+        en[EN_DEL] += e_int[e]
+        for a in range(8):
+            n = conn[e, a]
+            me = elem_mass[e, a]
+            en[EN_DEL] += 0.5 * me * (v[n, 0] ** 2 + v[n, 1] ** 2 + v[n, 2] ** 2)
+            mass[n] -= me
+            node_nalive[n] -= 1
+            if node_nalive[n] == 0:
+                mass[n] = 0.0
+                v[n, 0] = 0.0
+                v[n, 1] = 0.0
+                v[n, 2] = 0.0
+            fe[e, a, 0] = 0.0
+            fe[e, a, 1] = 0.0
+            fe[e, a, 2] = 0.0
+    return nd

@@ -1,0 +1,167 @@
+"""Exponential corneal material of the paper (Eq. 1-3), as an objective Hencky hyperelastic law.
+
+Paper: sigma = a (exp(b eps) - 1) (Eq. 1), E = a b exp(b eps) (Eq. 2), with eps the equivalent
+strain of the principal strains (Eq. 3). Formulation used here (large deformation, objective):
+
+* strain: Hencky h = 1/2 ln C, principal values h_k = ln(lambda_k);
+* equivalent strain: eps_eq = kappa * sqrt(sum_{i<j} (h_i - h_j)^2); kappa = 2/3 as printed in
+  Eq. 3 (``equivalent_strain='paper'``, default) or sqrt(2)/3, the von Mises equivalent strain
+  (``'von_mises'``). With r = kappa / (sqrt(2)/3) (r = sqrt(2) for the paper form),
+  eps_eq = r * eps_vm; in incompressible uniaxial tension eps_vm equals the axial strain, so the
+  printed form gives sqrt(2) times it;
+* energy (isotropic, so the Kirchhoff stress is tau = dW/dh):
+  W = W_d(eps_vm) + K0/2 cosh(b r eps_vm) (ln J)^2, with W_d'(eps_vm) = a (exp(b r eps_vm) - 1).
+  The von Mises Kirchhoff stress is sigma_eq = a (exp(b eps_eq) - 1) + K0/2 b r sinh(.) (ln J)^2:
+  Eq. 1 at the equivalent strain plus a volumetric coupling that vanishes as J -> 1 (below
+  1e-3 relative in the verification tests). Uniaxial tension therefore reproduces Eq. 1 in the
+  axial Kirchhoff stress;
+* volumetric: the bulk modulus stiffens with the shear response, K0 cosh(b r eps_vm), so the
+  tissue stays nearly incompressible at large strain (a constant K would let the effective
+  Poisson ratio fall towards 0 as the exponential shear stiffness grows). K0 follows from the
+  small-strain shear modulus G0 = a b r / 3 and Poisson's ratio nu,
+  K0 = 2 G0 (1 + nu) / (3 (1 - 2 nu)); small-strain Young's modulus E0 = 2 G0 (1 + nu).
+
+Failure (Eq. 4): an element is deleted when its von Mises Cauchy stress reaches A.
+Rate dependence: ``visco_g`` / ``visco_tau_s`` are reserved for a deviatoric Prony term; they must
+be zero until that effect is switched on by the discrepancy workflow.
+"""
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from corneal_cut_sim.fe.eig3 import eigh3
+from corneal_cut_sim.fe.errors import FEInputError
+
+KAPPA = {"paper": 2.0 / 3.0, "von_mises": math.sqrt(2.0) / 3.0}
+
+# layout of the flat parameter vector passed to kernels
+P_A, P_B, P_R, P_K, P_G0 = 0, 1, 2, 3, 4
+N_PARAMS = 5
+
+
+@dataclass(frozen=True)
+class CorneaMaterial:
+    """Material constants, SI units.
+
+    a_pa: Eq. 1 stress scale a (Pa); b: Eq. 1 exponent b (-); poisson: small-strain Poisson's
+    ratio (-); density_kg_m3 (kg/m^3); failure_stress_pa: Eq. 4 von Mises failure stress A (Pa);
+    equivalent_strain: 'paper' (Eq. 3 as printed) or 'von_mises'.
+    """
+
+    a_pa: float = 0.22e6
+    b: float = 32.88
+    poisson: float = 0.45
+    density_kg_m3: float = 1062.0
+    failure_stress_pa: float = math.inf
+    equivalent_strain: str = "paper"
+    visco_g: float = 0.0
+    visco_tau_s: float = 0.0
+
+    def __post_init__(self):
+        for name in ("a_pa", "b", "density_kg_m3", "failure_stress_pa"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or math.isnan(v):
+                raise FEInputError(f"material constant {name} must be a number, got {v!r}")
+            if v <= 0:
+                raise FEInputError(f"material constant {name} must be positive, got {v!r}")
+        if not math.isfinite(self.a_pa) or not math.isfinite(self.b):
+            raise FEInputError("material constants a_pa and b must be finite")
+        if not (isinstance(self.poisson, (int, float)) and -1.0 < self.poisson < 0.5):
+            raise FEInputError(f"material poisson must lie in (-1, 0.5), got {self.poisson!r}")
+        if self.equivalent_strain not in KAPPA:
+            raise FEInputError(f"material equivalent_strain must be one of {sorted(KAPPA)}, "
+                               f"got {self.equivalent_strain!r}")
+        if self.visco_g != 0.0 or self.visco_tau_s != 0.0:
+            raise FEInputError("viscoelastic terms are not switched on in this version of the core")
+
+    @property
+    def r(self):
+        """eps_eq / eps_vm: sqrt(2) for the paper's Eq. 3, 1 for von Mises."""
+        return KAPPA[self.equivalent_strain] / KAPPA["von_mises"]
+
+    @property
+    def shear_modulus0(self):
+        """Small-strain shear modulus G0 = a b r / 3 (Pa)."""
+        return self.a_pa * self.b * self.r / 3.0
+
+    @property
+    def bulk_modulus(self):
+        """Small-strain bulk modulus K0 = 2 G0 (1 + nu) / (3 (1 - 2 nu)) (Pa)."""
+        return 2.0 * self.shear_modulus0 * (1.0 + self.poisson) / (3.0 * (1.0 - 2.0 * self.poisson))
+
+    @property
+    def youngs_modulus0(self):
+        """Small-strain Young's modulus E0 = 2 G0 (1 + nu) (Pa)."""
+        return 2.0 * self.shear_modulus0 * (1.0 + self.poisson)
+
+    def equivalent_stress(self, eps_eq):
+        """Eq. 1: a (exp(b eps_eq) - 1) in Pa."""
+        return self.a_pa * np.expm1(self.b * np.asarray(eps_eq))
+
+    def params(self):
+        """Flat parameter vector (N_PARAMS,) for the kernels."""
+        p = np.zeros(N_PARAMS)
+        p[P_A], p[P_B], p[P_R] = self.a_pa, self.b, self.r
+        p[P_K], p[P_G0] = self.bulk_modulus, self.shear_modulus0
+        return p
+
+
+@njit(cache=True)
+def hencky_stress(f00, f01, f02, f10, f11, f12, f20, f21, f22, p):
+    """Second Piola-Kirchhoff stress of the material at deformation gradient F.
+
+    F given row-major (f_iJ), p the parameter vector. Returns
+    (S00, S11, S22, S01, S02, S12, W, sigma_vm, G_tangent, M_wave, detF, lambda_min):
+    S in Pa, W strain energy per reference volume (J/m^3), sigma_vm von Mises Cauchy stress (Pa),
+    G_tangent the current tangent shear modulus (Pa) for the stable step, lambda_min the
+    smallest principal stretch. M_wave (Pa) is the P-wave modulus for the stable step.
+    """
+    a, b, r, kb = p[0], p[1], p[2], p[3]
+    det = (f00 * (f11 * f22 - f12 * f21) - f01 * (f10 * f22 - f12 * f20)
+           + f02 * (f10 * f21 - f11 * f20))
+    c00 = f00 * f00 + f10 * f10 + f20 * f20
+    c11 = f01 * f01 + f11 * f11 + f21 * f21
+    c22 = f02 * f02 + f12 * f12 + f22 * f22
+    c01 = f00 * f01 + f10 * f11 + f20 * f21
+    c02 = f00 * f02 + f10 * f12 + f20 * f22
+    c12 = f01 * f02 + f11 * f12 + f21 * f22
+    if det <= 0.0:
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, det, 0.0
+    w0, w1, w2, n00, n10, n20, n01, n11, n21, n02, n12, n22 = eigh3(c00, c01, c02, c11, c12, c22)
+    h0, h1, h2 = 0.5 * math.log(w0), 0.5 * math.log(w1), 0.5 * math.log(w2)
+    trh = h0 + h1 + h2
+    d0, d1, d2 = h0 - trh / 3.0, h1 - trh / 3.0, h2 - trh / 3.0
+    evm = math.sqrt(2.0 / 3.0 * (d0 * d0 + d1 * d1 + d2 * d2))
+    x = b * r * evm
+    br = b * r
+    if x < 1e-8:
+        ratio = a * br * (1.0 + 0.5 * x)  # W_d'(evm) / evm
+        wd = 0.5 * a * br * evm * evm
+        shx = 1.0 + x * x / 6.0  # sinh(x) / x
+    else:
+        ratio = a * math.expm1(x) / evm
+        wd = a / br * (math.expm1(x) - x)
+        shx = math.sinh(x) / x
+    chx = math.cosh(x)
+    # dW/d evm / evm, including the volumetric coupling K0/2 d cosh/d evm (ln J)^2
+    dw_over_e = ratio + 0.5 * kb * br * br * shx * trh * trh
+    sig_eq = dw_over_e * evm  # von Mises Kirchhoff stress
+    g_tan = a * br * math.exp(x) / 3.0
+    coef = 2.0 / 3.0 * dw_over_e
+    kcur = kb * chx
+    pk = kcur * trh
+    t0, t1, t2 = coef * d0 + pk, coef * d1 + pk, coef * d2 + pk  # principal Kirchhoff
+    s0, s1, s2 = t0 / w0, t1 / w1, t2 / w2
+    S00 = s0 * n00 * n00 + s1 * n01 * n01 + s2 * n02 * n02
+    S11 = s0 * n10 * n10 + s1 * n11 * n11 + s2 * n12 * n12
+    S22 = s0 * n20 * n20 + s1 * n21 * n21 + s2 * n22 * n22
+    S01 = s0 * n00 * n10 + s1 * n01 * n11 + s2 * n02 * n12
+    S02 = s0 * n00 * n20 + s1 * n01 * n21 + s2 * n02 * n22
+    S12 = s0 * n10 * n20 + s1 * n11 * n21 + s2 * n12 * n22
+    energy = wd + 0.5 * kcur * trh * trh
+    lam_min = math.sqrt(min(w0, min(w1, w2)))
+    # P-wave modulus of the current state for the stable step: K(eps) + 4/3 G_tangent
+    m_wave = kcur + 4.0 / 3.0 * g_tan
+    return S00, S11, S22, S01, S02, S12, energy, sig_eq / det, g_tan, m_wave, det, lam_min

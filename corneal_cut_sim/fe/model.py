@@ -1,0 +1,182 @@
+"""Model: the flat, read-only arrays the kernels need, built once from mesh, material and loads."""
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from corneal_cut_sim.fe.errors import FEInputError
+from corneal_cut_sim.fe.hex8 import FACES, hourglass_vectors, lumped_mass_weights, reference_gradients
+from corneal_cut_sim.fe.material import CorneaMaterial
+from corneal_cut_sim.fe.mesh import HexMesh, check_mesh
+
+_RAMP = (np.array([0.0, 1.0]), np.array([1.0, 1.0]))
+
+
+@dataclass
+class Loads:
+    """Loads and boundary conditions, SI units.
+
+    pressures: list of (facet set name, pressure Pa); follower, positive against the normal.
+    nodal_forces: (nn, 3) N or None. Both scaled by the amplitude table load_amplitude
+    (times s, values -). fixed: list of (node set name, dofs string such as 'xyz').
+    prescribed: list of (node set, dofs, displacement m) scaled by bc_amplitude.
+    """
+
+    pressures: list = field(default_factory=list)
+    nodal_forces: np.ndarray = None
+    load_amplitude: tuple = _RAMP
+    fixed: list = field(default_factory=list)
+    prescribed: list = field(default_factory=list)
+    bc_amplitude: tuple = _RAMP
+
+
+@dataclass
+class Model:
+    """Flat arrays of a hex8 model (shapes in :mod:`kernels`). Built by :func:`build_model`."""
+
+    mesh: HexMesh
+    material: CorneaMaterial
+    rule: str
+    params: np.ndarray
+    dndx: np.ndarray
+    wdet: np.ndarray
+    volume: np.ndarray
+    gamma: np.ndarray
+    hg_scale: np.ndarray
+    char_len: np.ndarray
+    rho_e: np.ndarray
+    elem_mass: np.ndarray
+    node_ptr: np.ndarray
+    node_elem: np.ndarray
+    node_local: np.ndarray
+    facets: np.ndarray
+    facet_elem: np.ndarray
+    facet_p: np.ndarray
+    f_nodal: np.ndarray
+    load_t: np.ndarray
+    load_v: np.ndarray
+    bc_dofs: np.ndarray
+    bc_vals: np.ndarray
+    bc_t: np.ndarray
+    bc_v: np.ndarray
+
+    @property
+    def mass_scaling(self):
+        """Mean element mass-scaling factor (rho used / physical rho)."""
+        return float(np.mean(self.rho_e) / self.material.density_kg_m3)
+
+
+def _finite(name, arr):
+    arr = np.asarray(arr, dtype=np.float64)
+    if not np.all(np.isfinite(arr)):
+        raise FEInputError(f"{name} contains NaN or Inf")
+    return arr
+
+
+def _amplitude(name, table):
+    t, v = (_finite(f"{name} times", table[0]), _finite(f"{name} values", table[1]))
+    if t.ndim != 1 or t.shape != v.shape or t.size < 1:
+        raise FEInputError(f"{name} must be two 1-D arrays of equal length")
+    if np.any(np.diff(t) <= 0):
+        raise FEInputError(f"{name} times must increase strictly")
+    return t.copy(), v.copy()
+
+
+def _dofs(mesh, set_name, dofs):
+    if set_name not in mesh.node_sets:
+        raise FEInputError(f"unknown node set {set_name!r}; known: {sorted(mesh.node_sets)}")
+    comp = ["xyz".index(c) for c in dofs if c in "xyz"]
+    if len(comp) != len(dofs) or not comp:
+        raise FEInputError(f"dofs must be letters of 'xyz', got {dofs!r}")
+    nodes = np.asarray(mesh.node_sets[set_name], dtype=np.int64)
+    return (nodes[:, None] * 3 + np.array(comp)[None, :]).ravel()
+
+
+def characteristic_length(coords):
+    """Element volume / largest face area, (ne,) m: the length of the stable-step estimate."""
+    x = coords[:, FACES]  # (ne, 6, 4, 3)
+    area = 0.5 * np.linalg.norm(np.cross(x[:, :, 2] - x[:, :, 0], x[:, :, 3] - x[:, :, 1]), axis=2)
+    _, wdet, _ = reference_gradients(coords, "full")
+    return wdet.sum(axis=1) / area.max(axis=1)
+
+
+def build_model(mesh, material, loads=None, rule="reduced", hourglass=0.05,
+                mass_scale_target_dt=None, mass_scale_factor=1.0):
+    """Precompute everything in the reference configuration.
+
+    rule: 'reduced' (one point + Flanagan-Belytschko hourglass control, coefficient
+    ``hourglass``) or 'full' (2x2x2, no hourglass control). Mass scaling: density is multiplied
+    by mass_scale_factor, and further, per element, so that the initial critical step is at least
+    mass_scale_target_dt (s) when that is given.
+    """
+    loads = loads or Loads()
+    check_mesh(mesh)
+    if not isinstance(material, CorneaMaterial):
+        raise FEInputError("material must be a CorneaMaterial")
+    if not (mass_scale_factor > 0 and math.isfinite(mass_scale_factor)):
+        raise FEInputError(f"mass_scale_factor must be positive, got {mass_scale_factor!r}")
+    if not (hourglass >= 0 and math.isfinite(hourglass)):
+        raise FEInputError(f"hourglass coefficient must be >= 0, got {hourglass!r}")
+    nodes = np.ascontiguousarray(mesh.nodes, dtype=np.float64)
+    elems = np.ascontiguousarray(mesh.elems, dtype=np.int64)
+    ne, nn = elems.shape[0], nodes.shape[0]
+    coords = nodes[elems]
+    dndx, wdet, _ = reference_gradients(coords, rule)
+    volume = wdet.sum(axis=1)
+    _, _, detj = reference_gradients(coords, "full")
+    if np.any(detj <= 0):
+        raise FEInputError(f"inverted element(s) at Gauss points: {np.flatnonzero((detj <= 0).any(1))[:10].tolist()}")
+    dndx_c, _, _ = reference_gradients(coords, "reduced")
+    gamma = hourglass_vectors(coords, dndx_c[:, 0]) if rule == "reduced" else np.zeros((ne, 4, 8))
+    hg_scale = hourglass * volume * np.einsum("eai,eai->e", dndx_c[:, 0], dndx_c[:, 0])
+    char_len = characteristic_length(coords)
+    rho = material.density_kg_m3 * mass_scale_factor
+    modulus = material.bulk_modulus + 4.0 / 3.0 * material.shear_modulus0
+    rho_e = np.full(ne, rho)
+    if mass_scale_target_dt is not None:
+        if not (mass_scale_target_dt > 0 and math.isfinite(mass_scale_target_dt)):
+            raise FEInputError(f"mass_scale_target_dt must be positive, got {mass_scale_target_dt!r}")
+        rho_e = np.maximum(rho_e, modulus * (mass_scale_target_dt / char_len) ** 2)
+    elem_mass = rho_e[:, None] * lumped_mass_weights(coords)
+    # CSR node -> (element, local node)
+    flat = elems.ravel()
+    order = np.argsort(flat, kind="stable")
+    node_ptr = np.zeros(nn + 1, dtype=np.int64)
+    node_ptr[1:] = np.cumsum(np.bincount(flat, minlength=nn))
+    node_elem = (order // 8).astype(np.int64)
+    node_local = (order % 8).astype(np.int64)
+    # loads
+    fac, fel, fp = [np.zeros((0, 4), np.int64)], [np.zeros(0, np.int64)], [np.zeros(0)]
+    for name, p in loads.pressures:
+        if name not in mesh.facet_sets:
+            raise FEInputError(f"unknown facet set {name!r}; known: {sorted(mesh.facet_sets)}")
+        p = float(_finite(f"pressure on {name}", p))
+        fs = mesh.facet_sets[name]
+        fac.append(mesh.facet_nodes(name).astype(np.int64))
+        fel.append(fs[:, 0].astype(np.int64))
+        fp.append(np.full(len(fs), p))
+    f_nodal = np.zeros((nn, 3)) if loads.nodal_forces is None else _finite("nodal_forces", loads.nodal_forces)
+    if f_nodal.shape != (nn, 3):
+        raise FEInputError(f"nodal_forces must have shape ({nn}, 3), got {f_nodal.shape}")
+    load_t, load_v = _amplitude("load_amplitude", loads.load_amplitude)
+    bc_t, bc_v = _amplitude("bc_amplitude", loads.bc_amplitude)
+    dofs, vals = [np.zeros(0, np.int64)], [np.zeros(0)]
+    for name, comps in loads.fixed:
+        d = _dofs(mesh, name, comps)
+        dofs.append(d)
+        vals.append(np.zeros(d.size))
+    for name, comps, disp in loads.prescribed:
+        d = _dofs(mesh, name, comps)
+        dofs.append(d)
+        vals.append(np.full(d.size, float(_finite(f"prescribed displacement on {name}", disp))))
+    bc_dofs, bc_vals = np.concatenate(dofs), np.concatenate(vals)
+    # a dof named twice keeps its last definition
+    _, last = np.unique(bc_dofs[::-1], return_index=True)
+    keep = np.sort(bc_dofs.size - 1 - last)
+    return Model(mesh=mesh, material=material, rule=rule, params=material.params(), dndx=dndx,
+                 wdet=wdet, volume=volume, gamma=np.ascontiguousarray(gamma), hg_scale=hg_scale,
+                 char_len=char_len, rho_e=rho_e, elem_mass=elem_mass, node_ptr=node_ptr,
+                 node_elem=node_elem, node_local=node_local, facets=np.concatenate(fac),
+                 facet_elem=np.concatenate(fel), facet_p=np.concatenate(fp), f_nodal=f_nodal,
+                 load_t=load_t, load_v=load_v, bc_dofs=bc_dofs[keep], bc_vals=bc_vals[keep],
+                 bc_t=bc_t, bc_v=bc_v)

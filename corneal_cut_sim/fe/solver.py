@@ -1,0 +1,161 @@
+"""ExplicitSolver: owns the state arrays and drives the numba stepper."""
+import math
+
+import numpy as np
+
+from corneal_cut_sim.fe import kernels as K
+from corneal_cut_sim.fe.errors import FEInputError, InstabilityError
+from corneal_cut_sim.fe.stepper import advance
+
+
+class ExplicitSolver:
+    """Central-difference explicit dynamics of a :class:`Model`.
+
+    damping: mass-proportional damping alpha (1/s). adaptive_dr: replace it by Underwood's
+    adaptive dynamic-relaxation damping (quasi-static solves). dt_max: upper bound of the
+    adaptive step (s). dt_fixed: a fixed step (s), which must stay below the stable limit.
+    safety: fraction of the critical step used.
+    """
+
+    def __init__(self, model, damping=0.0, adaptive_dr=False, dt_max=math.inf, dt_fixed=0.0,
+                 safety=0.9):
+        for name, val in (("damping", damping), ("dt_fixed", dt_fixed)):
+            if not (val >= 0 and math.isfinite(val)):
+                raise FEInputError(f"{name} must be finite and >= 0, got {val!r}")
+        if not (dt_max > 0):
+            raise FEInputError(f"dt_max must be positive, got {dt_max!r}")
+        if not (0 < safety <= 1):
+            raise FEInputError(f"safety must lie in (0, 1], got {safety!r}")
+        self.model = model
+        self.damping, self.adaptive_dr = float(damping), bool(adaptive_dr)
+        self.dt_max, self.dt_fixed, self.safety = float(dt_max), float(dt_fixed), float(safety)
+        self.reset()
+        if self.dt_fixed > 0:
+            crit = self.critical_dt()
+            if self.dt_fixed > crit:
+                raise FEInputError(f"time step dt_fixed={self.dt_fixed:.3e} s is above the stable "
+                                   f"limit {crit:.3e} s of this mesh and material")
+
+    def reset(self):
+        """Back to the reference configuration at rest, all elements alive, t = 0."""
+        m = self.model
+        nn, ne = m.mesh.n_nodes, m.mesh.n_elems
+        self.x = np.ascontiguousarray(m.mesh.nodes, dtype=np.float64).copy()
+        self.X = self.x.copy()
+        self.v = np.zeros((nn, 3))
+        self.v_old = np.zeros((nn, 3))
+        self.alive = np.ones(ne, dtype=np.uint8)
+        self.node_nalive = np.diff(m.node_ptr).astype(np.int64)
+        self.mass = np.zeros(nn)
+        np.add.at(self.mass, m.mesh.elems.ravel(), m.elem_mass.ravel())
+        self.fe = np.zeros((ne, 8, 3))
+        self.f_int = np.zeros((nn, 3))
+        self.f_int_prev = np.zeros((nn, 3))
+        self.dx_prev = np.zeros((nn, 3))
+        self.f_ext = np.zeros((nn, 3))
+        self.react = np.zeros(m.bc_dofs.size)
+        self.e_int = np.zeros(ne)
+        self.e_strain = np.zeros(ne)
+        self.sig_vm = np.zeros(ne)
+        self.dt_e = np.full(ne, np.inf)
+        self.en = np.zeros(K.N_EN)
+        self.clock = np.zeros(K.N_CK)
+
+    # -- stepping -------------------------------------------------------------------------
+    def advance_to(self, t_end, max_steps=10**9):
+        """Advance to time t_end (s). Raises InstabilityError / FEInputError on failure."""
+        if not math.isfinite(t_end):
+            raise FEInputError(f"t_end must be finite, got {t_end!r}")
+        m = self.model
+        status, info = advance(
+            self.X, m.mesh.elems, m.dndx, m.wdet, m.gamma, m.hg_scale, m.char_len, m.rho_e,
+            m.elem_mass, m.node_ptr, m.node_elem, m.node_local, m.facets, m.facet_elem,
+            m.facet_p, m.f_nodal, m.load_t, m.load_v, m.bc_dofs, m.bc_vals, m.bc_t, m.bc_v,
+            m.params, m.material.failure_stress_pa, self.damping, self.adaptive_dr, self.dt_max,
+            self.dt_fixed, self.safety,
+            self.x, self.v, self.v_old, self.mass, self.alive, self.node_nalive, self.fe,
+            self.f_int, self.f_int_prev, self.dx_prev, self.f_ext, self.react, self.e_int,
+            self.e_strain, self.sig_vm, self.dt_e, self.en, self.clock, float(t_end), int(max_steps))
+        if status == K.INVERTED:
+            raise InstabilityError(f"element {info} inverted (det F <= 0) at t={self.time:.6g} s")
+        if status == K.DT_ABOVE_STABLE:
+            raise FEInputError(f"time step dt_fixed={self.dt_fixed:.3e} s is above the stable limit "
+                               f"{self.clock[K.CK_DTCRIT]:.3e} s reached at t={self.time:.6g} s")
+        if status == K.NONFINITE:
+            raise InstabilityError(f"non-finite energy at t={self.time:.6g} s: the run blew up")
+        return status
+
+    def step(self, n=1):
+        """Advance exactly n steps."""
+        self.advance_to(math.inf if n > 0 else self.time, max_steps=n)
+
+    def solve_static(self, t_load, tol=1e-5, max_steps=2_000_000, chunk=200):
+        """Quasi-static solution at load time t_load by adaptive dynamic relaxation.
+
+        The loads are held at their value at t_load (the amplitude tables are evaluated at the
+        clock, which is frozen there); iterates until the out-of-balance force at free dofs
+        is below tol times the largest of the external and reaction forces.
+        """
+        dr, self.adaptive_dr = self.adaptive_dr, True
+        try:
+            self.advance_to(t_load, max_steps=max_steps)
+            steps = 0
+            free = np.ones(self.x.size, bool)
+            free[self.model.bc_dofs] = False
+            while steps < max_steps:
+                # run `chunk` steps with the clock pinned at t_load
+                for _ in range(chunk):
+                    self.clock[K.CK_T] = t_load - self.clock[K.CK_DT]
+                    self.advance_to(t_load, max_steps=1)
+                steps += chunk
+                res = (self.f_ext - self.f_int).ravel()[free]
+                ref = max(np.abs(self.f_ext).max(), np.abs(self.react).max() if self.react.size else 0.0)
+                if ref > 0 and np.abs(res).max() < tol * ref:
+                    return steps
+            raise InstabilityError(f"dynamic relaxation did not converge in {max_steps} steps")
+        finally:
+            self.adaptive_dr = dr
+            self.clock[K.CK_T] = t_load
+
+    # -- state queries --------------------------------------------------------------------
+    @property
+    def time(self):
+        return float(self.clock[K.CK_T])
+
+    @property
+    def dt(self):
+        return float(self.clock[K.CK_DT])
+
+    def critical_dt(self):
+        """Critical step (s) of the current state (evaluates the element kernel without moving)."""
+        from corneal_cut_sim.fe.kernels import element_forces
+        m = self.model
+        fe, e_int = self.fe.copy(), self.e_int.copy()
+        dt, *_ = element_forces(self.x, self.X, self.v, 0.0, m.mesh.elems, m.dndx, m.wdet, m.gamma,
+                                m.hg_scale, m.char_len, m.rho_e, self.alive, m.params, fe, e_int,
+                                self.e_strain.copy(), self.sig_vm.copy(), self.dt_e)
+        return float(dt)
+
+    def energies(self):
+        """Energy bookkeeping (J): kinetic, internal (work of element forces, live elements),
+        strain (stored W V + hourglass), external work, damping dissipation, deleted, balance error."""
+        live = self.alive.astype(bool)
+        e = {"kinetic": float(self.en[K.EN_KIN]), "internal": float(self.e_int[live].sum()),
+             "strain": float(self.e_strain[live].sum()), "hourglass": float(self.en[K.EN_HG]),
+             "external_work": float(self.en[K.EN_EXT]), "damping": float(self.en[K.EN_DAMP]),
+             "deleted": float(self.en[K.EN_DEL])}
+        e["balance_error"] = e["external_work"] - (e["kinetic"] + e["internal"] + e["damping"]
+                                                   + e["deleted"])
+        return e
+
+    @property
+    def displacement(self):
+        return self.x - self.X
+
+    def reaction(self, dofs):
+        """Sum of reaction forces (N) at the given flat dof indices (must be prescribed)."""
+        idx = np.searchsorted(self.model.bc_dofs, dofs)
+        order = np.argsort(self.model.bc_dofs)
+        sel = order[np.searchsorted(self.model.bc_dofs[order], dofs)]
+        del idx
+        return float(self.react[sel].sum())

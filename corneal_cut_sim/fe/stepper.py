@@ -1,0 +1,170 @@
+"""Central-difference time stepper (numba). One call advances the state to t_end.
+
+Per step n:  f_int^n (element kernel) -> deletion (Eq. 4) -> gather -> f_ext^n (pressure,
+nodal loads) -> dt^{n+1/2} from the current tangent stiffness -> velocity update with
+mass-proportional damping alpha (fixed, or adaptive dynamic relaxation by Underwood's Rayleigh
+quotient) -> prescribed dofs -> energies -> x^{n+1} = x^n + dt v^{n+1/2}.
+"""
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from corneal_cut_sim.fe.kernels import (CK_ALPHA, CK_DT, CK_DTCRIT, CK_STEPS, CK_T, DT_ABOVE_STABLE,
+                                        EN_DAMP, EN_EXT, EN_HG, EN_KIN,
+                                        INVERTED, MAX_STEPS, NONFINITE, OK, add_follower_pressure,
+                                        delete_failed, element_forces, gather_nodal, interp)
+
+
+@njit(parallel=True, cache=True)
+def _update_velocity(mass, f_ext, f_int, v, v_old, dt_avg, alpha):
+    """v <- ((1 - alpha dt/2) v + dt a) / (1 + alpha dt/2); nodes with zero mass stay at rest.
+
+    Keeps v^{n-1/2} in v_old. Returns the damping power sum alpha m v_mid^2 (W).
+    """
+    c1 = 1.0 - 0.5 * alpha * dt_avg
+    c2 = 1.0 / (1.0 + 0.5 * alpha * dt_avg)
+    pdamp = 0.0
+    for n in prange(mass.shape[0]):
+        m = mass[n]
+        for i in range(3):
+            vo = v[n, i]
+            v_old[n, i] = vo
+            if m > 0.0:
+                vn = (c1 * vo + dt_avg * (f_ext[n, i] - f_int[n, i]) / m) * c2
+            else:
+                vn = 0.0
+            v[n, i] = vn
+            vm = 0.5 * (vo + vn)
+            pdamp += alpha * m * vm * vm
+    return pdamp
+
+
+@njit(parallel=True, cache=True)
+def _kinetic_and_power(mass, f_ext, v, v_old):
+    """Kinetic energy at n+1/2 (J) and external power f_ext . v_mid (W)."""
+    ke = 0.0
+    pext = 0.0
+    for n in prange(mass.shape[0]):
+        m = mass[n]
+        for i in range(3):
+            vn = v[n, i]
+            ke += 0.5 * m * vn * vn
+            pext += f_ext[n, i] * 0.5 * (vn + v_old[n, i])
+    return ke, pext
+
+
+@njit(parallel=True, cache=True)
+def _move(x, v, dt, dx_prev):
+    """x <- x + dt v, keeping the increment in dx_prev (nn, 3)."""
+    for n in prange(x.shape[0]):
+        for i in range(3):
+            d = dt * v[n, i]
+            dx_prev[n, i] = d
+            x[n, i] += d
+
+
+@njit(parallel=True, cache=True)
+def _rayleigh(mass, f_int, f_int_prev, dx_prev):
+    """Rayleigh quotient terms (dx . df_int, dx . M dx) of the last increment."""
+    num = 0.0
+    den = 0.0
+    for n in prange(mass.shape[0]):
+        for i in range(3):
+            d = dx_prev[n, i]
+            num += d * (f_int[n, i] - f_int_prev[n, i])
+            den += mass[n] * d * d
+    return num, den
+
+
+@njit(parallel=True, cache=True)
+def _external_nodal(f_nodal, lam, f_int, f_int_prev, f_ext):
+    """f_ext <- lam f_nodal; f_int_prev <- f_int."""
+    for n in prange(f_ext.shape[0]):
+        for i in range(3):
+            f_ext[n, i] = f_nodal[n, i] * lam
+            f_int_prev[n, i] = f_int[n, i]
+
+
+@njit(cache=True)
+def advance(X, conn, dndx, wdet, gamma, hg_scale, char_len, rho_e, elem_mass, node_ptr,
+            node_elem, node_local, facets, facet_elem, facet_p, f_nodal, load_t, load_v,
+            bc_dofs, bc_vals, bc_t, bc_v, params, fail_stress, damping, adaptive_dr, dt_max,
+            dt_fixed, safety,
+            x, v, v_old, mass, alive, node_nalive, fe, f_int, f_int_prev, dx_prev, f_ext, react,
+            e_int, e_strain, sig_vm, dt_e, en, clock,
+            t_end, max_steps):
+    """Advance the state to time t_end (s) or max_steps steps.
+
+    Model arrays are read-only; state arrays (x .. clock) are updated in place. dt_fixed > 0 asks
+    for a fixed step, which must stay below the stable one; otherwise
+    dt = min(dt_max, safety * dt_crit). Returns (status, info): status OK, INVERTED (info = element),
+    DT_ABOVE_STABLE, NONFINITE or MAX_STEPS.
+    """
+    nb = bc_dofs.shape[0]
+    steps = 0
+    while clock[CK_T] < t_end * (1.0 - 1e-12) - 1e-15:
+        if steps >= max_steps:
+            return MAX_STEPS, steps
+        dt_prev = clock[CK_DT]
+        dt_crit, n_inv, first_inv, e_hg = element_forces(
+            x, X, v, dt_prev, conn, dndx, wdet, gamma, hg_scale, char_len, rho_e, alive, params,
+            fe, e_int, e_strain, sig_vm, dt_e)
+        if n_inv > 0:
+            return INVERTED, first_inv
+        delete_failed(x, v, conn, elem_mass, fail_stress, sig_vm, alive, node_nalive, mass, fe,
+                      e_int, en)
+        t = clock[CK_T]
+        lam = interp(t, load_t, load_v)
+        _external_nodal(f_nodal, lam, f_int, f_int_prev, f_ext)
+        gather_nodal(fe, node_ptr, node_elem, node_local, f_int)
+        add_follower_pressure(x, facets, facet_elem, facet_p, lam, alive, f_ext)
+        # time step
+        clock[CK_DTCRIT] = dt_crit
+        if dt_fixed > 0.0:
+            if dt_fixed > dt_crit:
+                return DT_ABOVE_STABLE, steps
+            dt = dt_fixed
+        else:
+            dt = min(dt_max, safety * dt_crit)
+        if t + dt > t_end:
+            dt = max(t_end - t, 1e-3 * dt)
+        dt_avg = dt if dt_prev == 0.0 else 0.5 * (dt + dt_prev)
+        # damping: fixed alpha, or adaptive dynamic relaxation (Underwood)
+        alpha = damping
+        if adaptive_dr:
+            num, den = _rayleigh(mass, f_int, f_int_prev, dx_prev)
+            if den > 0.0 and num > 0.0:
+                alpha = min(2.0 * math.sqrt(num / den), 1.9 / dt)
+            else:
+                alpha = clock[CK_ALPHA]
+        clock[CK_ALPHA] = alpha
+        pdamp = _update_velocity(mass, f_ext, f_int, v, v_old, dt_avg, alpha)
+        # prescribed dofs: velocity that lands exactly on the target at t + dt; reaction force
+        amp = interp(t + dt, bc_t, bc_v)
+        p_react = 0.0
+        for j in range(nb):
+            k = bc_dofs[j] // 3
+            i = bc_dofs[j] % 3
+            vn = (X[k, i] + bc_vals[j] * amp - x[k, i]) / dt
+            vo = v_old[k, i]
+            vfree = v[k, i]
+            v[k, i] = vn
+            m = mass[k]
+            r = m * (vn - vo) / dt_avg + alpha * m * 0.5 * (vn + vo) - (f_ext[k, i] - f_int[k, i])
+            react[j] = r
+            p_react += r * 0.5 * (vn + vo)
+            pdamp += 0.25 * alpha * m * ((vn + vo) ** 2 - (vfree + vo) ** 2)
+        ke, pext = _kinetic_and_power(mass, f_ext, v, v_old)
+        en[EN_KIN] = ke
+        en[EN_EXT] += (pext + p_react) * dt_avg
+        en[EN_DAMP] += pdamp * dt_avg
+        en[EN_HG] = e_hg
+        _move(x, v, dt, dx_prev)
+        clock[CK_T] = t + dt
+        clock[CK_DT] = dt
+        clock[CK_STEPS] += 1
+        steps += 1
+        if not (math.isfinite(ke) and math.isfinite(dt_crit)):
+            return NONFINITE, steps
+    return OK, steps
