@@ -63,8 +63,15 @@ def reference_gradients(coords, rule):
 
     coords: element node coordinates (ne, 8, 3) in m.
     Returns dNdX (ne, nq, 8, 3) in 1/m, wdet (ne, nq) in m^3 (weight * det J) and
-    detj (ne, nq) (det of dX/dxi, for inversion checks).
+    detj (ne, nq) (det of dX/dxi, for inversion checks). For rule 'reduced' the single gradient
+    is the Flanagan-Belytschko volume average (1/V) int dN/dX dV (uniform-strain hexahedron),
+    which passes the patch test on distorted elements, unlike the centroid gradient.
     """
+    if rule == "reduced":
+        g, w, d = reference_gradients(coords, "full")
+        vol = w.sum(axis=1)
+        mean = np.einsum("eq,eqai->eai", w, g) / vol[:, None, None]
+        return mean[:, None], vol[:, None], d.min(axis=1, keepdims=True)
     pts, wts = quadrature(rule)
     ne = coords.shape[0]
     dndx = np.empty((ne, len(wts), 8, 3))

@@ -52,7 +52,7 @@ class CorneaMaterial:
 
     a_pa: float = 0.22e6
     b: float = 32.88
-    poisson: float = 0.45
+    poisson: float = 0.49
     density_kg_m3: float = 1062.0
     failure_stress_pa: float = math.inf
     equivalent_strain: str = "paper"

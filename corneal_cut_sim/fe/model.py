@@ -19,7 +19,8 @@ class Loads:
     pressures: list of (facet set name, pressure Pa); follower, positive against the normal.
     nodal_forces: (nn, 3) N or None. Both scaled by the amplitude table load_amplitude
     (times s, values -). fixed: list of (node set name, dofs string such as 'xyz').
-    prescribed: list of (node set, dofs, displacement m) scaled by bc_amplitude.
+    prescribed: list of (node set, dofs, displacement m) scaled by bc_amplitude; the
+    displacement is a scalar or an array (nodes in the set, len(dofs)).
     """
 
     pressures: list = field(default_factory=list)
@@ -167,8 +168,14 @@ def build_model(mesh, material, loads=None, rule="reduced", hourglass=0.05,
         vals.append(np.zeros(d.size))
     for name, comps, disp in loads.prescribed:
         d = _dofs(mesh, name, comps)
+        disp = _finite(f"prescribed displacement on {name}", disp)
+        try:  # a scalar, one value per dof letter, or an array (nodes in set, letters)
+            disp = np.broadcast_to(disp, (d.size // len(comps), len(comps)))
+        except ValueError:
+            raise FEInputError(f"prescribed displacement on {name} has shape {disp.shape}, expected "
+                               f"a scalar or ({d.size // len(comps)}, {len(comps)})") from None
         dofs.append(d)
-        vals.append(np.full(d.size, float(_finite(f"prescribed displacement on {name}", disp))))
+        vals.append(disp.ravel().copy())
     bc_dofs, bc_vals = np.concatenate(dofs), np.concatenate(vals)
     # a dof named twice keeps its last definition
     _, last = np.unique(bc_dofs[::-1], return_index=True)

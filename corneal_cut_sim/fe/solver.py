@@ -62,10 +62,12 @@ class ExplicitSolver:
         self.clock = np.zeros(K.N_CK)
 
     # -- stepping -------------------------------------------------------------------------
-    def advance_to(self, t_end, max_steps=10**9):
-        """Advance to time t_end (s). Raises InstabilityError / FEInputError on failure."""
-        if not math.isfinite(t_end):
-            raise FEInputError(f"t_end must be finite, got {t_end!r}")
+    def advance_to(self, t_end, max_steps=10**9, hold_time=math.inf):
+        """Advance to time t_end (s); loads held at their value at hold_time (s) if given.
+
+        Raises InstabilityError / FEInputError on failure."""
+        if math.isnan(t_end) or (math.isinf(t_end) and max_steps >= 10**9):
+            raise FEInputError(f"t_end must be finite unless max_steps bounds the run, got {t_end!r}")
         m = self.model
         status, info = advance(
             self.X, m.mesh.elems, m.dndx, m.wdet, m.gamma, m.hg_scale, m.char_len, m.rho_e,
@@ -75,7 +77,8 @@ class ExplicitSolver:
             self.dt_fixed, self.safety,
             self.x, self.v, self.v_old, self.mass, self.alive, self.node_nalive, self.fe,
             self.f_int, self.f_int_prev, self.dx_prev, self.f_ext, self.react, self.e_int,
-            self.e_strain, self.sig_vm, self.dt_e, self.en, self.clock, float(t_end), int(max_steps))
+            self.e_strain, self.sig_vm, self.dt_e, self.en, self.clock, float(t_end), int(max_steps),
+            float(hold_time))
         if status == K.INVERTED:
             raise InstabilityError(f"element {info} inverted (det F <= 0) at t={self.time:.6g} s")
         if status == K.DT_ABOVE_STABLE:
@@ -92,9 +95,9 @@ class ExplicitSolver:
     def solve_static(self, t_load, tol=1e-5, max_steps=2_000_000, chunk=200):
         """Quasi-static solution at load time t_load by adaptive dynamic relaxation.
 
-        The loads are held at their value at t_load (the amplitude tables are evaluated at the
-        clock, which is frozen there); iterates until the out-of-balance force at free dofs
-        is below tol times the largest of the external and reaction forces.
+        Runs to t_load, then on in pseudo-time with the loads held at their t_load value, until
+        the out-of-balance force at free dofs is below tol times the largest of the external and
+        reaction forces. The clock is set back to t_load afterwards. Returns the steps taken.
         """
         dr, self.adaptive_dr = self.adaptive_dr, True
         try:
@@ -103,10 +106,7 @@ class ExplicitSolver:
             free = np.ones(self.x.size, bool)
             free[self.model.bc_dofs] = False
             while steps < max_steps:
-                # run `chunk` steps with the clock pinned at t_load
-                for _ in range(chunk):
-                    self.clock[K.CK_T] = t_load - self.clock[K.CK_DT]
-                    self.advance_to(t_load, max_steps=1)
+                self.advance_to(math.inf, max_steps=chunk, hold_time=t_load)
                 steps += chunk
                 res = (self.f_ext - self.f_int).ravel()[free]
                 ref = max(np.abs(self.f_ext).max(), np.abs(self.react).max() if self.react.size else 0.0)
@@ -154,8 +154,9 @@ class ExplicitSolver:
 
     def reaction(self, dofs):
         """Sum of reaction forces (N) at the given flat dof indices (must be prescribed)."""
-        idx = np.searchsorted(self.model.bc_dofs, dofs)
         order = np.argsort(self.model.bc_dofs)
-        sel = order[np.searchsorted(self.model.bc_dofs[order], dofs)]
-        del idx
+        pos = np.searchsorted(self.model.bc_dofs[order], dofs)
+        sel = order[np.minimum(pos, order.size - 1)]
+        if not np.array_equal(self.model.bc_dofs[sel], np.asarray(dofs)):
+            raise FEInputError("reaction() asked for dofs that are not prescribed")
         return float(self.react[sel].sum())

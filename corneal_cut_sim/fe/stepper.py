@@ -93,13 +93,14 @@ def advance(X, conn, dndx, wdet, gamma, hg_scale, char_len, rho_e, elem_mass, no
             dt_fixed, safety,
             x, v, v_old, mass, alive, node_nalive, fe, f_int, f_int_prev, dx_prev, f_ext, react,
             e_int, e_strain, sig_vm, dt_e, en, clock,
-            t_end, max_steps):
+            t_end, max_steps, hold_time):
     """Advance the state to time t_end (s) or max_steps steps.
 
     Model arrays are read-only; state arrays (x .. clock) are updated in place. dt_fixed > 0 asks
     for a fixed step, which must stay below the stable one; otherwise
     dt = min(dt_max, safety * dt_crit). Returns (status, info): status OK, INVERTED (info = element),
-    DT_ABOVE_STABLE, NONFINITE or MAX_STEPS.
+    DT_ABOVE_STABLE, NONFINITE or MAX_STEPS. Loads and prescribed displacements are evaluated
+    at min(t, hold_time): a quasi-static solve holds them while the clock runs on.
     """
     nb = bc_dofs.shape[0]
     steps = 0
@@ -115,7 +116,7 @@ def advance(X, conn, dndx, wdet, gamma, hg_scale, char_len, rho_e, elem_mass, no
         delete_failed(x, v, conn, elem_mass, fail_stress, sig_vm, alive, node_nalive, mass, fe,
                       e_int, en)
         t = clock[CK_T]
-        lam = interp(t, load_t, load_v)
+        lam = interp(min(t, hold_time), load_t, load_v)
         _external_nodal(f_nodal, lam, f_int, f_int_prev, f_ext)
         gather_nodal(fe, node_ptr, node_elem, node_local, f_int)
         add_follower_pressure(x, facets, facet_elem, facet_p, lam, alive, f_ext)
@@ -141,7 +142,7 @@ def advance(X, conn, dndx, wdet, gamma, hg_scale, char_len, rho_e, elem_mass, no
         clock[CK_ALPHA] = alpha
         pdamp = _update_velocity(mass, f_ext, f_int, v, v_old, dt_avg, alpha)
         # prescribed dofs: velocity that lands exactly on the target at t + dt; reaction force
-        amp = interp(t + dt, bc_t, bc_v)
+        amp = interp(min(t + dt, hold_time), bc_t, bc_v)
         p_react = 0.0
         for j in range(nb):
             k = bc_dofs[j] // 3
