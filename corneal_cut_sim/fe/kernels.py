@@ -126,7 +126,7 @@ def element_forces(x, X, v, dt_prev, conn, dndx, wdet, gamma, hg_scale, char_len
         e_int[e] += 0.5 * dt_prev * (work_old + work_new)
         e_strain[e] = energy
         sig_vm[e] = svm
-        wave = math.sqrt(mmax / rho_e[e])
+        wave = math.sqrt(max(mmax, 1e-300) / rho_e[e])
         dte = char_len[e] * lmin / wave
         dt_e[e] = dte
         dt_min = min(dt_min, dte)

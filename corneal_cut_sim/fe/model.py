@@ -5,7 +5,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from corneal_cut_sim.fe.errors import FEInputError
-from corneal_cut_sim.fe.hex8 import FACES, hourglass_vectors, lumped_mass_weights, reference_gradients
+from corneal_cut_sim.fe.hex8 import hourglass_vectors, lumped_mass_weights, reference_gradients
 from corneal_cut_sim.fe.material import CorneaMaterial
 from corneal_cut_sim.fe.mesh import HexMesh, check_mesh
 
@@ -94,11 +94,13 @@ def _dofs(mesh, set_name, dofs):
 
 
 def characteristic_length(coords):
-    """Element volume / largest face area, (ne,) m: the length of the stable-step estimate."""
-    x = coords[:, FACES]  # (ne, 6, 4, 3)
-    area = 0.5 * np.linalg.norm(np.cross(x[:, :, 2] - x[:, :, 0], x[:, :, 3] - x[:, :, 1]), axis=2)
-    _, wdet, _ = reference_gradients(coords, "full")
-    return wdet.sum(axis=1) / area.max(axis=1)
+    """Stable-step length (ne,) m: L = 1 / sqrt(2 B:B), B the mean gradient (Flanagan-Belytschko).
+
+    The element's highest frequency is bounded by omega^2 <= 8 (M / rho) B:B, so dt = 2 / omega
+    = L / c with c the P-wave speed. For a cube of side h, L = h / sqrt(3).
+    """
+    g, _, _ = reference_gradients(coords, "reduced")
+    return 1.0 / np.sqrt(2.0 * np.einsum("eai,eai->e", g[:, 0], g[:, 0]))
 
 
 def build_model(mesh, material, loads=None, rule="reduced", hourglass=0.05,

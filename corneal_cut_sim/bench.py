@@ -1,0 +1,123 @@
+"""`corneal-cut-sim bench`: element-steps per second of the whole explicit step, and of a bare
+hex8 neo-Hookean force kernel timed in the same run, for meshes of ~2k, 10k and 80k elements
+on 1 and 2 threads."""
+import json
+import math
+import time
+
+import numba
+import numpy as np
+from numba import njit, prange
+
+from corneal_cut_sim.fe.material import CorneaMaterial
+from corneal_cut_sim.fe.mesh import box_mesh
+from corneal_cut_sim.fe.model import Loads, build_model
+from corneal_cut_sim.fe.solver import ExplicitSolver
+
+SIZES = {2000: (13, 13, 12), 10000: (22, 22, 21), 80000: (43, 43, 43)}
+
+
+@njit(parallel=True, cache=True, fastmath=True)
+def bare_neo_hookean_forces(x, conn, dndx, vol, mu, lam, fe):
+    """Yardstick: one-point hex8 compressible neo-Hookean internal force, no hourglass.
+
+    x (nn, 3), conn (ne, 8), dndx (ne, 8, 3), vol (ne,), fe (ne, 8, 3) out. P = mu (F - F^-T)
+    + lam ln J F^-T.
+    """
+    for e in prange(conn.shape[0]):
+        f00 = f01 = f02 = f10 = f11 = f12 = f20 = f21 = f22 = 0.0
+        for a in range(8):
+            n = conn[e, a]
+            g0, g1, g2 = dndx[e, a, 0], dndx[e, a, 1], dndx[e, a, 2]
+            f00 += x[n, 0] * g0
+            f01 += x[n, 0] * g1
+            f02 += x[n, 0] * g2
+            f10 += x[n, 1] * g0
+            f11 += x[n, 1] * g1
+            f12 += x[n, 1] * g2
+            f20 += x[n, 2] * g0
+            f21 += x[n, 2] * g1
+            f22 += x[n, 2] * g2
+        c00 = f11 * f22 - f12 * f21
+        c01 = f12 * f20 - f10 * f22
+        c02 = f10 * f21 - f11 * f20
+        c10 = f02 * f21 - f01 * f22
+        c11 = f00 * f22 - f02 * f20
+        c12 = f01 * f20 - f00 * f21
+        c20 = f01 * f12 - f02 * f11
+        c21 = f02 * f10 - f00 * f12
+        c22 = f00 * f11 - f01 * f10
+        det = f00 * c00 + f01 * c01 + f02 * c02
+        idet = 1.0 / det
+        k = (lam * math.log(det) - mu) * idet  # coefficient of cof(F) = J F^-T
+        v = vol[e]
+        p00, p01, p02 = (mu * f00 + k * c00) * v, (mu * f01 + k * c01) * v, (mu * f02 + k * c02) * v
+        p10, p11, p12 = (mu * f10 + k * c10) * v, (mu * f11 + k * c11) * v, (mu * f12 + k * c12) * v
+        p20, p21, p22 = (mu * f20 + k * c20) * v, (mu * f21 + k * c21) * v, (mu * f22 + k * c22) * v
+        for a in range(8):
+            g0, g1, g2 = dndx[e, a, 0], dndx[e, a, 1], dndx[e, a, 2]
+            fe[e, a, 0] = p00 * g0 + p01 * g1 + p02 * g2
+            fe[e, a, 1] = p10 * g0 + p11 * g1 + p12 * g2
+            fe[e, a, 2] = p20 * g0 + p21 * g1 + p22 * g2
+
+
+def _solver(n_elems):
+    nx, ny, nz = SIZES[n_elems]
+    mesh = box_mesh(nx, ny, nz, (nx * 0.25e-3, ny * 0.25e-3, nz * 0.25e-3))
+    loads = Loads(fixed=[("z0", "xyz")], pressures=[("z1", 2.0e3)])
+    return ExplicitSolver(build_model(mesh, CorneaMaterial(), loads), damping=10.0)
+
+
+def _time(fn, min_time=0.5):
+    fn()  # warm up / compile
+    n, t = 0, 0.0
+    t0 = time.perf_counter()
+    while t < min_time:
+        fn()
+        n += 1
+        t = time.perf_counter() - t0
+    return t / n
+
+
+def run(sizes=(2000, 10000, 80000), threads=(1, 2), min_time=0.5, progress=None):
+    """Measure; returns {'results': [{elements, threads, element_steps_per_s, bare_kernel_...}]}."""
+    results = []
+    for ne_nominal in sizes:
+        s = _solver(ne_nominal)
+        m = s.model
+        ne = m.mesh.n_elems
+        steps = max(2, int(2e6 / ne))
+        fe = np.zeros((ne, 8, 3))
+        dndx = np.ascontiguousarray(m.dndx[:, 0])
+        vol = m.volume.copy()
+        mu, lam = m.material.shear_modulus0, m.material.bulk_modulus - 2.0 / 3.0 * m.material.shear_modulus0
+        x = s.x + 1e-6 * np.sin(s.x * 1e3)
+        for nt in threads:
+            if nt > numba.config.NUMBA_NUM_THREADS:
+                continue
+            numba.set_num_threads(nt)
+            t_step = _time(lambda: s.step(steps), min_time) / steps
+            t_bare = _time(lambda: bare_neo_hookean_forces(x, m.mesh.elems, dndx, vol, mu, lam, fe),
+                           min_time)
+            row = {"elements": int(ne), "threads": nt, "element_steps_per_s": ne / t_step,
+                   "bare_kernel_element_steps_per_s": ne / t_bare, "ratio_to_bare": t_bare / t_step,
+                   "step_time_s": t_step}
+            results.append(row)
+            if progress:
+                progress(row)
+    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    return {"results": results, "machine_threads": numba.config.NUMBA_NUM_THREADS}
+
+
+def format_table(report):
+    lines = [f"{'elements':>9} {'threads':>7} {'M elem-steps/s':>15} {'bare kernel M/s':>16} "
+             f"{'ratio':>6} {'step ms':>8}"]
+    for r in report["results"]:
+        lines.append(f"{r['elements']:>9} {r['threads']:>7} {r['element_steps_per_s'] / 1e6:>15.2f} "
+                     f"{r['bare_kernel_element_steps_per_s'] / 1e6:>16.2f} {r['ratio_to_bare']:>6.2f} "
+                     f"{r['step_time_s'] * 1e3:>8.3f}")
+    return "\n".join(lines)
+
+
+def main_json(report):
+    return json.dumps(report, indent=2)
