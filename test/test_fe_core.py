@@ -119,18 +119,26 @@ def test_uniaxial_factor_between_eq3_forms():
 
 @pytest.mark.parametrize("rule", ["reduced", "full"])
 def test_energy_balance_undamped(rule):
-    """Undamped dynamic run under a follower pressure: |W_ext - (KE + E_int)| < 1 % of W_ext, and the
-    work-based internal energy agrees with the stored strain energy."""
+    """Undamped dynamic run under a follower pressure: |W_ext - (KE + E_int)| < 1 % of W_ext at ten
+    times. With 2x2x2 integration the stored strain energy W V closes the balance too (the one-point
+    rule's hourglass stiffness follows the tangent modulus, so its stored energy is not a potential).
+    """
     mesh = box_mesh(6, 2, 2, (6e-3, 1e-3, 1e-3))
     mat = CorneaMaterial(poisson=0.45)
+    # smooth (raised-cosine) rise over 1e-4 s, about half the first axial period
+    t = np.linspace(0.0, 1e-4, 41)
     loads = Loads(pressures=[("x1", -2e4)], fixed=[("x0", "xyz")],
-                  load_amplitude=(np.array([0.0, 2e-5, 1.0]), np.array([0.0, 1.0, 1.0])))
+                  load_amplitude=(t, 0.5 - 0.5 * np.cos(np.pi * t / t[-1])))
     s = ExplicitSolver(build_model(mesh, mat, loads, rule=rule))
-    s.advance_to(1e-3)
-    e = s.energies()
-    assert e["external_work"] > 0 and e["kinetic"] > 0.05 * e["external_work"]
-    assert abs(e["balance_error"]) < 0.01 * e["external_work"]
-    assert abs(e["external_work"] - e["kinetic"] - e["strain"]) < 0.01 * e["external_work"]
+    ke_share = []
+    for t_check in np.linspace(1e-4, 1e-3, 10):
+        s.advance_to(t_check)
+        e = s.energies()
+        ke_share.append(e["kinetic"] / e["external_work"])
+        assert abs(e["balance_error"]) < 0.01 * e["external_work"]
+        if rule == "full":  # hyperelastic: stored energy is path independent
+            assert abs(e["external_work"] - e["kinetic"] - e["strain"]) < 0.01 * e["external_work"]
+    assert max(ke_share) > 0.2  # a genuinely dynamic run, not a quasi-static one
 
 
 def test_damping_dissipation_booked():

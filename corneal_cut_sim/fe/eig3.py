@@ -36,7 +36,7 @@ def eigh3(a00, a01, a02, a11, a12, a22):
     for _ in range(12):
         off = a01 * a01 + a02 * a02 + a12 * a12
         scale = a00 * a00 + a11 * a11 + a22 * a22
-        if off <= 1e-34 * scale or off == 0.0:
+        if off <= 1e-26 * scale:
             break
         # pair (0, 1), r = 2
         a00, a11, a01, a02, a12, v00, v10, v20, v01, v11, v21 = _rotate(

@@ -41,17 +41,24 @@ def _update_velocity(mass, f_ext, f_int, v, v_old, dt_avg, alpha):
 
 
 @njit(parallel=True, cache=True)
-def _kinetic_and_power(mass, f_ext, v, v_old):
-    """Kinetic energy at n+1/2 (J) and external power f_ext . v_mid (W)."""
+def _kinetic(mass, v, v_old):
+    """Kinetic energy (J) at step n, from v^n = (v^{n-1/2} + v^{n+1/2}) / 2."""
     ke = 0.0
-    pext = 0.0
     for n in prange(mass.shape[0]):
         m = mass[n]
         for i in range(3):
-            vn = v[n, i]
-            ke += 0.5 * m * vn * vn
-            pext += f_ext[n, i] * 0.5 * (vn + v_old[n, i])
-    return ke, pext
+            vm = 0.5 * (v[n, i] + v_old[n, i])
+            ke += 0.5 * m * vm * vm
+    return ke
+
+
+@njit(parallel=True, cache=True)
+def _dot(a, b):
+    """sum(a * b) of two (nn, 3) arrays."""
+    s = 0.0
+    for n in prange(a.shape[0]):
+        s += a[n, 0] * b[n, 0] + a[n, 1] * b[n, 1] + a[n, 2] * b[n, 2]
+    return s
 
 
 @njit(parallel=True, cache=True)
@@ -117,9 +124,12 @@ def advance(X, conn, dndx, wdet, gamma, hg_scale, char_len, rho_e, elem_mass, no
                       e_int, en)
         t = clock[CK_T]
         lam = interp(min(t, hold_time), load_t, load_v)
+        w_ext_old = _dot(f_ext, dx_prev)
         _external_nodal(f_nodal, lam, f_int, f_int_prev, f_ext)
         gather_nodal(fe, node_ptr, node_elem, node_local, f_int)
         add_follower_pressure(x, facets, facet_elem, facet_p, lam, alive, f_ext)
+        # trapezoidal external work over the last step, like the element work in e_int
+        en[EN_EXT] += 0.5 * (w_ext_old + _dot(f_ext, dx_prev))
         # time step
         clock[CK_DTCRIT] = dt_crit
         if dt_fixed > 0.0:
@@ -143,7 +153,6 @@ def advance(X, conn, dndx, wdet, gamma, hg_scale, char_len, rho_e, elem_mass, no
         pdamp = _update_velocity(mass, f_ext, f_int, v, v_old, dt_avg, alpha)
         # prescribed dofs: velocity that lands exactly on the target at t + dt; reaction force
         amp = interp(min(t + dt, hold_time), bc_t, bc_v)
-        p_react = 0.0
         for j in range(nb):
             k = bc_dofs[j] // 3
             i = bc_dofs[j] % 3
@@ -153,12 +162,11 @@ def advance(X, conn, dndx, wdet, gamma, hg_scale, char_len, rho_e, elem_mass, no
             v[k, i] = vn
             m = mass[k]
             r = m * (vn - vo) / dt_avg + alpha * m * 0.5 * (vn + vo) - (f_ext[k, i] - f_int[k, i])
+            en[EN_EXT] += 0.5 * (react[j] + r) * dx_prev[k, i]
             react[j] = r
-            p_react += r * 0.5 * (vn + vo)
             pdamp += 0.25 * alpha * m * ((vn + vo) ** 2 - (vfree + vo) ** 2)
-        ke, pext = _kinetic_and_power(mass, f_ext, v, v_old)
+        ke = _kinetic(mass, v, v_old)
         en[EN_KIN] = ke
-        en[EN_EXT] += (pext + p_react) * dt_avg
         en[EN_DAMP] += pdamp * dt_avg
         en[EN_HG] = e_hg
         _move(x, v, dt, dx_prev)
