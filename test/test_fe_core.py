@@ -6,11 +6,12 @@ import numpy as np
 import pytest
 
 from corneal_cut_sim.fe.kernels import element_forces
-from corneal_cut_sim.fe.material import CorneaMaterial, KAPPA
+from corneal_cut_sim.fe.material import CorneaMaterial
 from corneal_cut_sim.fe.mesh import box_mesh
 from corneal_cut_sim.fe.model import Loads, build_model
 from corneal_cut_sim.fe.reference import element_forces_reference, pk2_reference
 from corneal_cut_sim.fe.solver import ExplicitSolver
+from corneal_cut_sim.verification import uniaxial_tension
 from fe_helpers import distorted_box, ramp
 
 
@@ -72,49 +73,24 @@ def test_patch_linear_field_exact_and_no_hourglass_energy():
     assert s.energies()["hourglass"] < 1e-9 * s.energies()["strain"]
 
 
-def _uniaxial(n, form, poisson, strains):
-    """Quasi-static uniaxial tension of an n^3 unit cube; returns rows (eps_ax, eps_eq, tau_ax)."""
-    size = 1e-3
-    mesh = box_mesh(n, n, n, (size, size, size))
-    mat = CorneaMaterial(equivalent_strain=form, poisson=poisson)
-    smax = strains[-1]
-    loads = Loads(fixed=[("x0", "x"), ("y0", "y"), ("z0", "z")],
-                  prescribed=[("x1", "x", size * math.expm1(smax))], bc_amplitude=ramp(1.0))
-    s = ExplicitSolver(build_model(mesh, mat, loads, mass_scale_factor=1e4), adaptive_dr=True)
-    x1 = mesh.node_sets["x1"]
-    dofs = 3 * x1
-    rows = []
-    for eps in strains:
-        t = math.expm1(eps) / math.expm1(smax)
-        s.solve_static(t, tol=1e-8)
-        lam = 1.0 + s.displacement[mesh.node_sets["x1"][0], 0] / size
-        ly = 1.0 + s.displacement[mesh.node_sets["y1"], 1].mean() / size
-        lz = 1.0 + s.displacement[mesh.node_sets["z1"], 2].mean() / size
-        h = np.log([lam, ly, lz])
-        eps_eq = KAPPA[form] * math.sqrt((h[0] - h[1]) ** 2 + (h[1] - h[2]) ** 2 + (h[2] - h[0]) ** 2)
-        cauchy = s.reaction(dofs) / (size * ly * size * lz)
-        rows.append((h[0], eps_eq, cauchy * lam * ly * lz, mat))
-    return rows
-
-
 @pytest.mark.parametrize("n", [1, 3])
 @pytest.mark.parametrize("form", ["paper", "von_mises"])
 def test_uniaxial_tension_reproduces_eq1(n, form):
     """Axial Kirchhoff stress = a (exp(b eps_eq) - 1) within 1 % for Hencky strains up to 0.1,
     eps_eq the Eq. 3 equivalent strain of the measured principal stretches."""
-    for eps_ax, eps_eq, tau, mat in _uniaxial(n, form, 0.49, [0.02, 0.05, 0.1]):
-        expected = mat.equivalent_stress(eps_eq)
-        assert abs(tau / expected - 1.0) < 0.01, (eps_ax, tau, expected)
+    points, _ = uniaxial_tension(n, form, 0.49, (0.02, 0.05, 0.1))
+    for p in points:
+        assert abs(p.relative_error) < 0.01, p
 
 
 def test_uniaxial_factor_between_eq3_forms():
     """Nearly incompressible (nu = 0.49): the von Mises form gives eps_eq ~ eps_axial and Eq. 1 in
     the axial strain within 1 %; the printed Eq. 3 gives sqrt(2) times it."""
-    (eps_ax, eps_eq, tau, mat), = _uniaxial(1, "von_mises", 0.49, [0.1])
-    assert abs(eps_eq / eps_ax - 1.0) < 0.01
-    assert abs(tau / (mat.a_pa * math.expm1(mat.b * eps_ax)) - 1.0) < 0.05
-    (eps_ax_p, eps_eq_p, _, _), = _uniaxial(1, "paper", 0.49, [0.1])
-    assert abs(eps_eq_p / eps_ax_p - math.sqrt(2.0)) < 0.02
+    (p,), mat = uniaxial_tension(1, "von_mises", 0.49, (0.1,))
+    assert abs(p.equivalent_strain / p.axial_strain - 1.0) < 0.01
+    assert abs(p.kirchhoff_axial_pa / (mat.a_pa * math.expm1(mat.b * p.axial_strain)) - 1.0) < 0.05
+    (q,), _ = uniaxial_tension(1, "paper", 0.49, (0.1,))
+    assert abs(q.equivalent_strain / q.axial_strain - math.sqrt(2.0)) < 0.02
 
 
 @pytest.mark.parametrize("rule", ["reduced", "full"])

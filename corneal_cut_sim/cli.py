@@ -1,0 +1,57 @@
+"""`corneal-cut-sim` command line. Units at this edge are SI unless an option says otherwise."""
+import argparse
+import sys
+
+
+def _progress(total, desc):
+    """A tqdm bar on a terminal, silent otherwise. Returns a callable advancing it by one."""
+    from tqdm import tqdm
+    bar = tqdm(total=total, desc=desc, disable=not sys.stderr.isatty(), leave=False)
+    return bar
+
+
+def cmd_demo(args):
+    from corneal_cut_sim.verification import demo_report
+    bar = _progress(6, "uniaxial tension")
+    text, worst = demo_report(progress=bar.update)
+    bar.close()
+    print(text)
+    return 0 if worst < 0.01 else 1
+
+
+def cmd_bench(args):
+    from corneal_cut_sim import bench
+    sizes = tuple(int(s) for s in args.sizes.split(","))
+    threads = tuple(int(t) for t in args.threads.split(","))
+    bad = [s for s in sizes if s not in bench.SIZES]
+    if bad:
+        print(f"error: --sizes must be among {sorted(bench.SIZES)}, got {bad}", file=sys.stderr)
+        return 2
+    bar = _progress(len(sizes) * len(threads), "bench")
+    report = bench.run(sizes, threads, min_time=args.min_time, progress=lambda row: bar.update())
+    bar.close()
+    print(bench.main_json(report) if args.json else bench.format_table(report))
+    return 0
+
+
+def build_parser():
+    p = argparse.ArgumentParser(prog="corneal-cut-sim", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+    d = sub.add_parser("demo", help="run the bundled default problem and print its result")
+    d.set_defaults(func=cmd_demo)
+    b = sub.add_parser("bench", help="element-steps per second of the explicit step")
+    b.add_argument("--json", action="store_true", help="print one JSON object")
+    b.add_argument("--sizes", default="2000,10000,80000", help="nominal element counts")
+    b.add_argument("--threads", default="1,2", help="numba thread counts")
+    b.add_argument("--min-time", type=float, default=0.5, help="seconds per timing (s)")
+    b.set_defaults(func=cmd_bench)
+    return p
+
+
+def main(argv=None):
+    args = build_parser().parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
