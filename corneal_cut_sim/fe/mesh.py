@@ -125,8 +125,13 @@ def check_mesh(mesh, min_scaled_jacobian=1e-3):
     inv = np.flatnonzero(sj <= 0.0)
     if inv.size:
         raise FEInputError(f"{inv.size} inverted element(s) (scaled Jacobian <= 0): {inv[:10].tolist()}")
-    deg = np.flatnonzero(sj < min_scaled_jacobian)
+    x = nodes[elems]
+    longest = np.linalg.norm(x[:, CORNER_NEIGHBOURS] - x[:, :, None, :], axis=3).max(axis=(1, 2))
+    e1, e2, e3 = x[:, 1] - x[:, 0], x[:, 3] - x[:, 0], x[:, 4] - x[:, 0]
+    rel_vol = np.abs(np.einsum("ei,ei->e", e1, np.cross(e2, e3))) / longest ** 3  # corner-0 estimate
+    deg = np.flatnonzero((sj < min_scaled_jacobian) | (rel_vol < 1e-6))
     if deg.size:
-        raise FEInputError(f"{deg.size} degenerate element(s) (scaled Jacobian < {min_scaled_jacobian}): "
+        raise FEInputError(f"{deg.size} degenerate element(s) (scaled Jacobian < {min_scaled_jacobian} "
+                           f"or volume < 1e-6 of the longest edge cubed): "
                            f"{deg[:10].tolist()}")
     return sj
