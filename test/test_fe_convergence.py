@@ -1,7 +1,9 @@
 """Verification: mesh convergence of a bending problem (cantilever with prescribed tip deflection)."""
 import math
 
+import numba
 import numpy as np
+import pytest
 
 from corneal_cut_sim.fe.material import CorneaMaterial
 from corneal_cut_sim.fe.mesh import box_mesh
@@ -11,6 +13,16 @@ from corneal_cut_sim.fe.solver import ExplicitSolver
 L, H = 10e-3, 1e-3  # beam length and square section side (m)
 TIP = 1e-5  # prescribed tip deflection (m): bending strain 3 H TIP / (2 L^2) = 1.5e-4
 T_LOAD = 2e-4  # s, ramp of the prescribed deflection before the dynamic-relaxation solve
+
+
+@pytest.fixture(autouse=True)
+def _single_numba_thread():
+    """Run these small models on one numba thread: on a busy 2-core machine the OpenMP layer's
+    parallel regions (several per explicit step) slow down by ~500x under oversubscription."""
+    old = numba.get_num_threads()
+    numba.set_num_threads(1)
+    yield
+    numba.set_num_threads(old)
 
 
 def tip_force(n, rule="reduced"):
@@ -40,7 +52,7 @@ def test_cantilever_tip_force_converges_at_second_order():
     reduced rule (one point + hourglass control).
 
     Observed order p = log2(|F1 - F2| / |F2 - F3|); expected 2 (energy-like quantity of
-    trilinear elements, error O(h^2)). Measured F = 1.352e-5, 1.662e-5, 1.739e-5 N, p = 2.02,
+    trilinear elements, error O(h^2)). Measured F = 1.352e-5, 1.662e-5, 1.739e-5 N, p = 2.01,
     converging from below (under-integrated, soft). Asserted 1.5 < p < 2.5 and monotone approach.
     Analytic: Timoshenko cantilever F = w / (L^3/(3EI) + L/(kGA)) = 1.733e-5 N
     (Euler-Bernoulli 3EIw/L^3 = 1.748e-5 N); the finest mesh (measured +0.3 %) and the

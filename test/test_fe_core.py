@@ -15,14 +15,16 @@ from corneal_cut_sim.verification import uniaxial_tension
 from fe_helpers import distorted_box, ramp
 
 
-def _kernel_forces(model, x):
+def _kernel_forces(model, x, frames=None):
     m = model
     ne = m.mesh.n_elems
     fe = np.zeros((ne, 8, 3))
     X = m.mesh.nodes.copy()
     out = [np.zeros(ne) for _ in range(4)]
+    if frames is None:
+        frames = np.tile(np.eye(3).ravel(), (ne, m.dndx.shape[1], 1))
     element_forces(x, X, np.zeros_like(x), 0.0, m.mesh.elems, m.dndx, m.wdet, m.gamma, m.hg_scale,
-                   m.char_len, m.rho_e, np.ones(ne, np.uint8), m.params, fe, *out)
+                   m.char_len, m.rho_e, np.ones(ne, np.uint8), m.params, fe, *out, frames)
     return fe, out
 
 
@@ -39,11 +41,16 @@ def test_kernel_matches_numpy_reference(rule, form):
     rot = np.array([[math.cos(th), -math.sin(th), 0], [math.sin(th), math.cos(th), 0], [0, 0, 1]])
     x = (mesh.nodes @ (np.eye(3) + 0.08 * rng.standard_normal((3, 3))).T) @ rot.T
     x = x + 2e-5 * rng.standard_normal(x.shape)
-    fast, _ = _kernel_forces(model, x)
     slow = element_forces_reference(x, mesh.nodes, mesh.elems, model.dndx, model.wdet, model.gamma,
                                     model.hg_scale, mat)
-    rel = np.abs(fast - slow).max() / np.abs(slow).max()
-    assert rel < 1e-10
+    frames = np.tile(np.eye(3).ravel(), (mesh.n_elems, model.dndx.shape[1], 1))
+    fast, _ = _kernel_forces(model, x, frames)  # cold start of the eigen-solver
+    assert np.abs(fast - slow).max() / np.abs(slow).max() < 1e-10
+    x2 = x + 1e-7 * rng.standard_normal(x.shape)  # warm start from the previous frames
+    fast2, _ = _kernel_forces(model, x2, frames)
+    slow2 = element_forces_reference(x2, mesh.nodes, mesh.elems, model.dndx, model.wdet,
+                                     model.gamma, model.hg_scale, mat)
+    assert np.abs(fast2 - slow2).max() / np.abs(slow2).max() < 1e-10
 
 
 def test_patch_linear_field_exact_and_no_hourglass_energy():

@@ -25,13 +25,14 @@ N_CK = 5
 
 @njit(parallel=True, cache=True)
 def element_forces(x, X, v, dt_prev, conn, dndx, wdet, gamma, hg_scale, char_len, rho_e,
-                   alive, params, fe, e_int, e_strain, sig_vm, dt_e):
+                   alive, params, fe, e_int, e_strain, sig_vm, dt_e, frames):
     """Internal force of every live element into fe; energies, von Mises stress, stable step.
 
     Updates e_int (ne,) by the trapezoidal work of the element forces over the last step
     (displacement v * dt_prev), e_strain (ne,) to the stored energy W V + hourglass energy,
     sig_vm (ne,) to the largest von Mises Cauchy stress over quadrature points and dt_e (ne,) to
-    the element's critical step. Returns (dt_min, n_inverted, first_inverted, hourglass energy).
+    the element's critical step. frames (ne, nq, 9) holds the principal directions of C of the
+    last evaluation, the eigen-solver's warm start (identity initially). Returns (dt_min, n_inverted, first_inverted, hourglass energy).
     """
     ne = conn.shape[0]
     nq = dndx.shape[1]
@@ -72,7 +73,7 @@ def element_forces(x, X, v, dt_prev, conn, dndx, wdet, gamma, hg_scale, char_len
                 f21 += x2 * g1
                 f22 += x2 * g2
             s00, s11, s22, s01, s02, s12, w, svq, gt, mw, det, lam = hencky_stress(
-                f00, f01, f02, f10, f11, f12, f20, f21, f22, params)
+                f00, f01, f02, f10, f11, f12, f20, f21, f22, params, frames[e, q])
             if det <= 0.0:
                 bad = True
             wq = wdet[e, q]

@@ -109,10 +109,12 @@ class CorneaMaterial:
 
 
 @njit(cache=True)
-def hencky_stress(f00, f01, f02, f10, f11, f12, f20, f21, f22, p):
+def hencky_stress(f00, f01, f02, f10, f11, f12, f20, f21, f22, p, frame):
     """Second Piola-Kirchhoff stress of the material at deformation gradient F.
 
-    F given row-major (f_iJ), p the parameter vector. Returns
+    F given row-major (f_iJ), p the parameter vector, frame (9,) the principal directions of C
+    (columns, row-major 3x3): read as the warm start of the eigen-solver and overwritten with
+    the new ones. Returns
     (S00, S11, S22, S01, S02, S12, W, sigma_vm, G_tangent, M_wave, detF, lambda_min):
     S in Pa, W strain energy per reference volume (J/m^3), sigma_vm von Mises Cauchy stress (Pa),
     G_tangent the current tangent shear modulus (Pa) for the stable step, lambda_min the
@@ -129,26 +131,34 @@ def hencky_stress(f00, f01, f02, f10, f11, f12, f20, f21, f22, p):
     c12 = f01 * f02 + f11 * f12 + f21 * f22
     if det <= 0.0:
         return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, det, 0.0
-    w0, w1, w2, n00, n10, n20, n01, n11, n21, n02, n12, n22 = eigh3(c00, c01, c02, c11, c12, c22)
+    w0, w1, w2, n00, n10, n20, n01, n11, n21, n02, n12, n22 = eigh3(
+        c00, c01, c02, c11, c12, c22, frame[0], frame[3], frame[6], frame[1], frame[4], frame[7],
+        frame[2], frame[5], frame[8])
+    frame[0], frame[3], frame[6] = n00, n10, n20
+    frame[1], frame[4], frame[7] = n01, n11, n21
+    frame[2], frame[5], frame[8] = n02, n12, n22
     h0, h1, h2 = 0.5 * math.log(w0), 0.5 * math.log(w1), 0.5 * math.log(w2)
     trh = h0 + h1 + h2
     d0, d1, d2 = h0 - trh / 3.0, h1 - trh / 3.0, h2 - trh / 3.0
     evm = math.sqrt(2.0 / 3.0 * (d0 * d0 + d1 * d1 + d2 * d2))
     x = b * r * evm
     br = b * r
+    ex = math.exp(x)
+    iex = 1.0 / ex
+    em1 = math.expm1(x) if x < 1e-2 else ex - 1.0
     if x < 1e-8:
         ratio = a * br * (1.0 + 0.5 * x)  # W_d'(evm) / evm
         wd = 0.5 * a * br * evm * evm
         shx = 1.0 + x * x / 6.0  # sinh(x) / x
     else:
-        ratio = a * math.expm1(x) / evm
-        wd = a / br * (math.expm1(x) - x)
-        shx = math.sinh(x) / x
-    chx = math.cosh(x)
+        ratio = a * em1 / evm
+        wd = a / br * (em1 - x)
+        shx = 1.0 + x * x / 6.0 * (1.0 + x * x / 20.0) if x < 1e-3 else 0.5 * (ex - iex) / x
+    chx = 0.5 * (ex + iex)
     # dW/d evm / evm, including the volumetric coupling K0/2 d cosh/d evm (ln J)^2
     dw_over_e = ratio + 0.5 * kb * br * br * shx * trh * trh
     sig_eq = dw_over_e * evm  # von Mises Kirchhoff stress
-    g_tan = a * br * math.exp(x) / 3.0
+    g_tan = a * br * ex / 3.0
     coef = 2.0 / 3.0 * dw_over_e
     kcur = kb * chx
     pk = kcur * trh

@@ -58,6 +58,7 @@ class ExplicitSolver:
         self.e_strain = np.zeros(ne)
         self.sig_vm = np.zeros(ne)
         self.dt_e = np.full(ne, np.inf)
+        self.frames = np.tile(np.eye(3).ravel(), (ne, m.dndx.shape[1], 1))
         self.en = np.zeros(K.N_EN)
         self.clock = np.zeros(K.N_CK)
 
@@ -77,7 +78,7 @@ class ExplicitSolver:
             self.dt_fixed, self.safety,
             self.x, self.v, self.v_old, self.mass, self.alive, self.node_nalive, self.fe,
             self.f_int, self.f_int_prev, self.dx_prev, self.f_ext, self.react, self.e_int,
-            self.e_strain, self.sig_vm, self.dt_e, self.en, self.clock, float(t_end), int(max_steps),
+            self.e_strain, self.sig_vm, self.dt_e, self.frames, self.en, self.clock, float(t_end), int(max_steps),
             float(hold_time))
         if status == K.INVERTED:
             raise InstabilityError(f"element {info} inverted (det F <= 0) at t={self.time:.6g} s")
@@ -133,7 +134,8 @@ class ExplicitSolver:
         fe, e_int = self.fe.copy(), self.e_int.copy()
         dt, *_ = element_forces(self.x, self.X, self.v, 0.0, m.mesh.elems, m.dndx, m.wdet, m.gamma,
                                 m.hg_scale, m.char_len, m.rho_e, self.alive, m.params, fe, e_int,
-                                self.e_strain.copy(), self.sig_vm.copy(), self.dt_e)
+                                self.e_strain.copy(), self.sig_vm.copy(), self.dt_e,
+                                self.frames.copy())
         return float(dt)
 
     def energies(self):
