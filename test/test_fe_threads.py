@@ -1,0 +1,54 @@
+"""Parallel assembly is race-free: 1 and 2 numba threads give bit-identical trajectories;
+mass scaling reaches its target step."""
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+
+from corneal_cut_sim.fe.material import CorneaMaterial
+from corneal_cut_sim.fe.mesh import box_mesh
+from corneal_cut_sim.fe.model import Loads, build_model
+from corneal_cut_sim.fe.solver import ExplicitSolver
+
+_SCRIPT = """
+import json, numba, numpy as np, hashlib
+from corneal_cut_sim.fe.material import CorneaMaterial
+from corneal_cut_sim.fe.mesh import box_mesh
+from corneal_cut_sim.fe.model import Loads, build_model
+from corneal_cut_sim.fe.solver import ExplicitSolver
+mesh = box_mesh(8, 4, 4, (4e-3, 2e-3, 2e-3))
+loads = Loads(pressures=[("z1", 3e3)], fixed=[("z0", "xyz")])
+s = ExplicitSolver(build_model(mesh, CorneaMaterial(), loads), damping=50.0)
+s.step(300)
+print(json.dumps({"threads": numba.get_num_threads(),
+                  "x": hashlib.sha256(s.x.tobytes()).hexdigest(), "t": s.time}))
+"""
+
+
+def _run(threads):
+    env = dict(os.environ, NUMBA_NUM_THREADS=str(threads))
+    out = subprocess.run([sys.executable, "-c", _SCRIPT], env=env, capture_output=True, text=True,
+                         timeout=600, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_one_and_two_threads_bit_identical():
+    one, two = _run(1), _run(2)
+    assert one["threads"] == 1 and two["threads"] == 2
+    assert one["x"] == two["x"] and one["t"] == two["t"]
+
+
+def test_mass_scaling_reaches_target_step():
+    mesh = box_mesh(4, 4, 4, (1e-3, 1e-3, 1e-3))
+    mat = CorneaMaterial()
+    crit0 = ExplicitSolver(build_model(mesh, mat, Loads())).critical_dt()
+    target = 10.0 * crit0
+    model = build_model(mesh, mat, Loads(), mass_scale_target_dt=target)
+    crit = ExplicitSolver(model).critical_dt()
+    assert abs(crit / target - 1.0) < 1e-9
+    assert abs(model.mass_scaling - 100.0) < 1e-6  # dt ~ sqrt(rho): 10x step = 100x mass
+    # halving the factor halves the density
+    half = build_model(mesh, mat, Loads(), mass_scale_factor=50.0)
+    assert np.allclose(half.rho_e, 50.0 * mat.density_kg_m3)
