@@ -218,3 +218,51 @@ def delete_failed(x, v, conn, elem_mass, fail_stress, sig_vm, alive, node_nalive
             fe[e, a, 1] = 0.0
             fe[e, a, 2] = 0.0
     return nd
+
+
+@njit(cache=True)
+def add_plane_contact(x, v, mass, t, nodes, plane_p, plane_n, plane_v, k_pen, mu, v_eps, f_ext,
+                      plane_force):
+    """Penalty contact of ``nodes`` against rigid moving half-spaces, with regularised Coulomb
+    friction.
+
+    Plane j passes through plane_p[j] + plane_v[j] t (m) with unit normal plane_n[j] pointing
+    into the free side; a node with gap g = (x - p).n < 0 gets the normal force -k_pen g n (N/m)
+    and, if mu > 0, the friction force -mu |f_n| v_t / sqrt(|v_t|^2 + v_eps^2) opposing its
+    tangential velocity relative to the plane. The reaction on each plane is accumulated in
+    plane_force (np, 3), which is zeroed first. Returns the smallest contact step 2 sqrt(m / k).
+    """
+    for j in range(plane_p.shape[0]):
+        plane_force[j, 0] = 0.0
+        plane_force[j, 1] = 0.0
+        plane_force[j, 2] = 0.0
+    dt_c = np.inf
+    for k in range(nodes.shape[0]):
+        i = nodes[k]
+        if mass[i] <= 0.0:
+            continue
+        for j in range(plane_p.shape[0]):
+            n0, n1, n2 = plane_n[j, 0], plane_n[j, 1], plane_n[j, 2]
+            g = ((x[i, 0] - plane_p[j, 0] - plane_v[j, 0] * t) * n0
+                 + (x[i, 1] - plane_p[j, 1] - plane_v[j, 1] * t) * n1
+                 + (x[i, 2] - plane_p[j, 2] - plane_v[j, 2] * t) * n2)
+            if g >= 0.0:
+                continue
+            fn = -k_pen * g
+            f0, f1, f2 = fn * n0, fn * n1, fn * n2
+            if mu > 0.0:
+                r0, r1, r2 = v[i, 0] - plane_v[j, 0], v[i, 1] - plane_v[j, 1], v[i, 2] - plane_v[j, 2]
+                vn = r0 * n0 + r1 * n1 + r2 * n2
+                t0, t1, t2 = r0 - vn * n0, r1 - vn * n1, r2 - vn * n2
+                c = -mu * fn / math.sqrt(t0 * t0 + t1 * t1 + t2 * t2 + v_eps * v_eps)
+                f0 += c * t0
+                f1 += c * t1
+                f2 += c * t2
+            f_ext[i, 0] += f0
+            f_ext[i, 1] += f1
+            f_ext[i, 2] += f2
+            plane_force[j, 0] -= f0
+            plane_force[j, 1] -= f1
+            plane_force[j, 2] -= f2
+            dt_c = min(dt_c, 2.0 * math.sqrt(mass[i] / k_pen))
+    return dt_c

@@ -59,6 +59,7 @@ class ExplicitSolver:
         self.sig_vm = np.zeros(ne)
         self.dt_e = np.full(ne, np.inf)
         self.frames = np.tile(np.eye(3).ravel(), (ne, m.dndx.shape[1], 1))
+        self.plane_force = np.zeros((m.plane_p.shape[0], 3))
         self.en = np.zeros(K.N_EN)
         self.clock = np.zeros(K.N_CK)
 
@@ -74,11 +75,13 @@ class ExplicitSolver:
             self.X, m.mesh.elems, m.dndx, m.wdet, m.gamma, m.hg_scale, m.char_len, m.rho_e,
             m.elem_mass, m.node_ptr, m.node_elem, m.node_local, m.facets, m.facet_elem,
             m.facet_p, m.f_nodal, m.load_t, m.load_v, m.bc_dofs, m.bc_vals, m.bc_t, m.bc_v,
-            m.params, m.material.failure_stress_pa, self.damping, self.adaptive_dr, self.dt_max,
+            m.contact_nodes, m.plane_p, m.plane_n, m.plane_v, m.contact_stiffness, m.friction,
+            m.friction_v_eps, m.params, m.material.failure_stress_pa, self.damping, self.adaptive_dr, self.dt_max,
             self.dt_fixed, self.safety,
             self.x, self.v, self.v_old, self.mass, self.alive, self.node_nalive, self.fe,
             self.f_int, self.f_int_prev, self.dx_prev, self.f_ext, self.react, self.e_int,
-            self.e_strain, self.sig_vm, self.dt_e, self.frames, self.en, self.clock, float(t_end), int(max_steps),
+            self.e_strain, self.sig_vm, self.dt_e, self.frames, self.plane_force, self.en,
+            self.clock, float(t_end), int(max_steps),
             float(hold_time))
         if status == K.INVERTED:
             raise InstabilityError(f"element {info} inverted (det F <= 0) at t={self.time:.6g} s")
