@@ -1,9 +1,7 @@
 """Verification: mesh convergence of a bending problem (cantilever with prescribed tip deflection)."""
 import math
 
-import numba
 import numpy as np
-import pytest
 
 from corneal_cut_sim.fe.material import CorneaMaterial
 from corneal_cut_sim.fe.mesh import box_mesh
@@ -13,16 +11,6 @@ from corneal_cut_sim.fe.solver import ExplicitSolver
 L, H = 10e-3, 1e-3  # beam length and square section side (m)
 TIP = 1e-5  # prescribed tip deflection (m): bending strain 3 H TIP / (2 L^2) = 1.5e-4
 T_LOAD = 2e-4  # s, ramp of the prescribed deflection before the dynamic-relaxation solve
-
-
-@pytest.fixture(autouse=True)
-def _single_numba_thread():
-    """Run these small models on one numba thread: on a busy 2-core machine the OpenMP layer's
-    parallel regions (several per explicit step) slow down by ~500x under oversubscription."""
-    old = numba.get_num_threads()
-    numba.set_num_threads(1)
-    yield
-    numba.set_num_threads(old)
 
 
 def tip_force(n, rule="reduced"):

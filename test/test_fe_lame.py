@@ -1,5 +1,4 @@
 """Verification: thick-walled cylinder under internal pressure against the plane-strain Lame solution."""
-import numba
 import numpy as np
 import pytest
 
@@ -11,16 +10,6 @@ from corneal_cut_sim.fe.solver import ExplicitSolver
 R_IN, R_OUT, HEIGHT = 5e-3, 10e-3, 1e-3  # m
 PRESSURE = 200.0  # Pa: hoop strain at r_in ~ 6e-5, so b*eps_eq ~ 3e-3 (material linear to ~0.2 %)
 T_LOAD = 1e-4  # s, pressure ramp before the dynamic-relaxation solve
-
-
-@pytest.fixture(autouse=True)
-def _single_numba_thread():
-    """Run these small models on one numba thread: on a busy 2-core machine the OpenMP layer's
-    parallel regions (several per explicit step) slow down by ~500x under oversubscription."""
-    old = numba.get_num_threads()
-    numba.set_num_threads(1)
-    yield
-    numba.set_num_threads(old)
 
 
 def lame_radial_displacement(r, p, a, b, E, nu):

@@ -1,7 +1,6 @@
 """Verification: the adaptive stable step follows the exponential stiffening of the material."""
 import math
 
-import numba
 import numpy as np
 import pytest
 
@@ -15,16 +14,6 @@ from corneal_cut_sim.fe.solver import ExplicitSolver
 SIDE = 1e-3  # m, 3 x 3 x 3 elements
 STRETCH = 1.17  # final axial stretch: Hencky 0.157, tangent a b exp(b eps) ~ 160 x initial
 T_RAMP = 2e-3  # s, ~40 periods of the bar's first mode at the initial stiffness
-
-
-@pytest.fixture(autouse=True)
-def _single_numba_thread():
-    """Run these small models on one numba thread: on a busy 2-core machine the OpenMP layer's
-    parallel regions (several per explicit step) slow down by ~500x under oversubscription."""
-    old = numba.get_num_threads()
-    numba.set_num_threads(1)
-    yield
-    numba.set_num_threads(old)
 
 
 def _model():
