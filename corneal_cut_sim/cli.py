@@ -4,16 +4,23 @@ import sys
 
 
 def _progress(total, desc):
-    """A tqdm bar on a terminal, silent otherwise. Returns a callable advancing it by one."""
+    """A tqdm bar on a terminal, silent otherwise."""
     from tqdm import tqdm
     bar = tqdm(total=total, desc=desc, disable=not sys.stderr.isatty(), leave=False)
     return bar
 
 
 def cmd_demo(args):
+    from corneal_cut_sim.config import load_material
+    from corneal_cut_sim.fe.errors import FEInputError
     from corneal_cut_sim.verification import demo_report
+    try:
+        material = load_material(args.material)
+    except FEInputError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     bar = _progress(6, "uniaxial tension")
-    text, worst = demo_report(progress=bar.update)
+    text, worst = demo_report(material, progress=bar.update)
     bar.close()
     print(text)
     return 0 if worst < 0.01 else 1
@@ -38,6 +45,8 @@ def build_parser():
     p = argparse.ArgumentParser(prog="corneal-cut-sim", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
     d = sub.add_parser("demo", help="run the bundled default problem and print its result")
+    d.add_argument("--material", default=None,
+                   help="material YAML (default: the bundled config/cornea_material.yaml)")
     d.set_defaults(func=cmd_demo)
     b = sub.add_parser("bench", help="element-steps per second of the explicit step")
     b.add_argument("--json", action="store_true", help="print one JSON object")

@@ -26,15 +26,17 @@ class UniaxialPoint:
 
 
 def uniaxial_tension(n=1, form="paper", poisson=0.49, strains=(0.02, 0.05, 0.1), size=1e-3,
-                     progress=None):
+                     progress=None, material=None):
     """Quasi-static uniaxial tension of an n^3 cube (edge ``size`` m) by dynamic relaxation.
 
     Symmetry planes x0, y0, z0; x1 pulled to each axial Hencky strain in ``strains``. The axial
     Kirchhoff stress comes from the reaction force on x1 and the deformed cross-section.
-    Returns a list of UniaxialPoint, and the material used.
+    ``material`` (a CorneaMaterial) overrides form and poisson. Returns a list of
+    UniaxialPoint, and the material used.
     """
     mesh = box_mesh(n, n, n, (size, size, size))
-    mat = CorneaMaterial(equivalent_strain=form, poisson=poisson)
+    mat = material or CorneaMaterial(equivalent_strain=form, poisson=poisson)
+    form = mat.equivalent_strain
     smax = strains[-1]
     loads = Loads(fixed=[("x0", "x"), ("y0", "y"), ("z0", "z")],
                   prescribed=[("x1", "x", size * math.expm1(smax))],
@@ -58,13 +60,14 @@ def uniaxial_tension(n=1, form="paper", poisson=0.49, strains=(0.02, 0.05, 0.1),
     return points, mat
 
 
-def demo_report(progress=None):
+def demo_report(material, progress=None):
     """Text report of the verification problem run by `make demo` until the scenario lands."""
-    lines = ["Uniaxial tension of a 3x3x3 hex8 cube (paper's Eq. 3 form, nu = 0.49), "
-             "quasi-static by adaptive dynamic relaxation:",
+    lines = [f"Uniaxial tension of a 3x3x3 hex8 cube (Eq. 3 form '{material.equivalent_strain}', "
+             f"nu = {material.poisson}), quasi-static by adaptive dynamic relaxation:",
              f"{'eps_axial':>10} {'eps_lateral':>12} {'eps_eq(Eq.3)':>13} {'tau_FE [MPa]':>13} "
              f"{'Eq.1 [MPa]':>11} {'error':>8}"]
-    pts, _ = uniaxial_tension(3, "paper", 0.49, (0.01, 0.02, 0.04, 0.06, 0.08, 0.1), progress=progress)
+    pts, _ = uniaxial_tension(3, strains=(0.01, 0.02, 0.04, 0.06, 0.08, 0.1), progress=progress,
+                              material=material)
     for p in pts:
         lines.append(f"{p.axial_strain:>10.4f} {p.lateral_strain:>12.4f} {p.equivalent_strain:>13.4f} "
                      f"{p.kirchhoff_axial_pa / 1e6:>13.4f} {p.eq1_pa / 1e6:>11.4f} "
