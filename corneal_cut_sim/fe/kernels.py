@@ -101,23 +101,33 @@ def element_forces(x, X, v, dt_prev, conn, dndx, wdet, gamma, hg_scale, char_len
             n_inv += 1
             first_inv = min(first_inv, e)
         if nq == 1:
-            # Flanagan-Belytschko stiffness hourglass control on the displacement u = x - X
+            # Flanagan-Belytschko stiffness hourglass control on the displacement u = x - X:
+            # q_m = sum_a gamma_ma u_a (4 modes x 3), f_a += k sum_m gamma_ma q_m
             k = hg_scale[e] * gmax
-            ehg = 0.0
-            for m in range(4):
-                q0 = q1 = q2 = 0.0
-                for a in range(8):
-                    n = conn[e, a]
-                    g = gamma[e, m, a]
-                    q0 += g * (x[n, 0] - X[n, 0])
-                    q1 += g * (x[n, 1] - X[n, 1])
-                    q2 += g * (x[n, 2] - X[n, 2])
-                ehg += 0.5 * k * (q0 * q0 + q1 * q1 + q2 * q2)
-                for a in range(8):
-                    g = k * gamma[e, m, a]
-                    fe[e, a, 0] += g * q0
-                    fe[e, a, 1] += g * q1
-                    fe[e, a, 2] += g * q2
+            q00 = q01 = q02 = q10 = q11 = q12 = q20 = q21 = q22 = q30 = q31 = q32 = 0.0
+            for a in range(8):
+                n = conn[e, a]
+                u0, u1, u2 = x[n, 0] - X[n, 0], x[n, 1] - X[n, 1], x[n, 2] - X[n, 2]
+                g0, g1, g2, g3 = gamma[e, 0, a], gamma[e, 1, a], gamma[e, 2, a], gamma[e, 3, a]
+                q00 += g0 * u0
+                q01 += g0 * u1
+                q02 += g0 * u2
+                q10 += g1 * u0
+                q11 += g1 * u1
+                q12 += g1 * u2
+                q20 += g2 * u0
+                q21 += g2 * u1
+                q22 += g2 * u2
+                q30 += g3 * u0
+                q31 += g3 * u1
+                q32 += g3 * u2
+            ehg = 0.5 * k * (q00 * q00 + q01 * q01 + q02 * q02 + q10 * q10 + q11 * q11 + q12 * q12
+                             + q20 * q20 + q21 * q21 + q22 * q22 + q30 * q30 + q31 * q31 + q32 * q32)
+            for a in range(8):
+                g0, g1, g2, g3 = gamma[e, 0, a], gamma[e, 1, a], gamma[e, 2, a], gamma[e, 3, a]
+                fe[e, a, 0] += k * (g0 * q00 + g1 * q10 + g2 * q20 + g3 * q30)
+                fe[e, a, 1] += k * (g0 * q01 + g1 * q11 + g2 * q21 + g3 * q31)
+                fe[e, a, 2] += k * (g0 * q02 + g1 * q12 + g2 * q22 + g3 * q32)
             energy += ehg
             e_hg += ehg
         work_new = 0.0
