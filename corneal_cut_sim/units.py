@@ -1,0 +1,14 @@
+"""The one place where non-SI units at the CLI/config edge become SI."""
+
+PA_PER_MMHG = 133.322387415  # conventional millimetre of mercury
+M_PER_MM = 1e-3
+
+
+def mmhg_to_pa(p_mmhg):
+    """Pressure in mmHg -> Pa."""
+    return float(p_mmhg) * PA_PER_MMHG
+
+
+def mm_s_to_m_s(v_mm_s):
+    """Speed in mm/s -> m/s."""
+    return float(v_mm_s) * M_PER_MM
