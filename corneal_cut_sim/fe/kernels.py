@@ -231,37 +231,48 @@ def delete_failed(x, v, conn, elem_mass, fail_stress, sig_vm, alive, node_nalive
 
 
 @njit(cache=True)
-def add_plane_contact(x, v, mass, t, nodes, plane_p, plane_n, plane_v, k_pen, mu, v_eps, f_ext,
-                      plane_force):
-    """Penalty contact of ``nodes`` against rigid moving half-spaces, with regularised Coulomb
+def add_rigid_contact(x, v, mass, t, nodes, body_ptr, plane_p, plane_n, body_v, body_ref, k_pen,
+                      mu, v_eps, f_ext, body_wrench):
+    """Penalty contact of ``nodes`` with translating rigid convex bodies; regularised Coulomb
     friction.
 
-    Plane j passes through plane_p[j] + plane_v[j] t (m) with unit normal plane_n[j] pointing
-    into the free side; a node with gap g = (x - p).n < 0 gets the normal force -k_pen g n (N/m)
-    and, if mu > 0, the friction force -mu |f_n| v_t / sqrt(|v_t|^2 + v_eps^2) opposing its
-    tangential velocity relative to the plane. The reaction on each plane is accumulated in
-    plane_force (np, 3), which is zeroed first. Returns the smallest contact step 2 sqrt(m / k).
+    Body b is the intersection of the half-spaces body_ptr[b] .. body_ptr[b+1]-1, each through
+    plane_p[j] + body_v[b] t (m) with unit outward normal plane_n[j]; a single plane is a rigid
+    wall. A node inside a body (all signed distances g_j < 0) is pushed out through the least
+    penetrated face j: normal force -k_pen g_j n_j (k_pen N/m) and, if mu > 0, friction
+    -mu |f_n| v_t / sqrt(|v_t|^2 + v_eps^2) against its tangential velocity relative to the body.
+    body_wrench (nb, 6) receives the force on each body (N) and its moment (N m) about
+    body_ref[b] + body_v[b] t. Returns the smallest contact step 2 sqrt(m / k_pen) (s).
     """
-    for j in range(plane_p.shape[0]):
-        plane_force[j, 0] = 0.0
-        plane_force[j, 1] = 0.0
-        plane_force[j, 2] = 0.0
+    for b in range(body_wrench.shape[0]):
+        for c in range(6):
+            body_wrench[b, c] = 0.0
     dt_c = np.inf
     for k in range(nodes.shape[0]):
         i = nodes[k]
         if mass[i] <= 0.0:
             continue
-        for j in range(plane_p.shape[0]):
-            n0, n1, n2 = plane_n[j, 0], plane_n[j, 1], plane_n[j, 2]
-            g = ((x[i, 0] - plane_p[j, 0] - plane_v[j, 0] * t) * n0
-                 + (x[i, 1] - plane_p[j, 1] - plane_v[j, 1] * t) * n1
-                 + (x[i, 2] - plane_p[j, 2] - plane_v[j, 2] * t) * n2)
-            if g >= 0.0:
+        for b in range(body_ptr.shape[0] - 1):
+            s0, s1, s2 = body_v[b, 0] * t, body_v[b, 1] * t, body_v[b, 2] * t
+            g_best = -np.inf
+            j_best = -1
+            for j in range(body_ptr[b], body_ptr[b + 1]):
+                g = ((x[i, 0] - plane_p[j, 0] - s0) * plane_n[j, 0]
+                     + (x[i, 1] - plane_p[j, 1] - s1) * plane_n[j, 1]
+                     + (x[i, 2] - plane_p[j, 2] - s2) * plane_n[j, 2])
+                if g >= 0.0:
+                    j_best = -1
+                    break
+                if g > g_best:
+                    g_best = g
+                    j_best = j
+            if j_best < 0:
                 continue
-            fn = -k_pen * g
+            n0, n1, n2 = plane_n[j_best, 0], plane_n[j_best, 1], plane_n[j_best, 2]
+            fn = -k_pen * g_best
             f0, f1, f2 = fn * n0, fn * n1, fn * n2
             if mu > 0.0:
-                r0, r1, r2 = v[i, 0] - plane_v[j, 0], v[i, 1] - plane_v[j, 1], v[i, 2] - plane_v[j, 2]
+                r0, r1, r2 = v[i, 0] - body_v[b, 0], v[i, 1] - body_v[b, 1], v[i, 2] - body_v[b, 2]
                 vn = r0 * n0 + r1 * n1 + r2 * n2
                 t0, t1, t2 = r0 - vn * n0, r1 - vn * n1, r2 - vn * n2
                 c = -mu * fn / math.sqrt(t0 * t0 + t1 * t1 + t2 * t2 + v_eps * v_eps)
@@ -271,8 +282,15 @@ def add_plane_contact(x, v, mass, t, nodes, plane_p, plane_n, plane_v, k_pen, mu
             f_ext[i, 0] += f0
             f_ext[i, 1] += f1
             f_ext[i, 2] += f2
-            plane_force[j, 0] -= f0
-            plane_force[j, 1] -= f1
-            plane_force[j, 2] -= f2
+            # reaction on the body and its moment about the moving reference point
+            a0 = x[i, 0] - body_ref[b, 0] - s0
+            a1 = x[i, 1] - body_ref[b, 1] - s1
+            a2 = x[i, 2] - body_ref[b, 2] - s2
+            body_wrench[b, 0] -= f0
+            body_wrench[b, 1] -= f1
+            body_wrench[b, 2] -= f2
+            body_wrench[b, 3] -= a1 * f2 - a2 * f1
+            body_wrench[b, 4] -= a2 * f0 - a0 * f2
+            body_wrench[b, 5] -= a0 * f1 - a1 * f0
             dt_c = min(dt_c, 2.0 * math.sqrt(mass[i] / k_pen))
     return dt_c

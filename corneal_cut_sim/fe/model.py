@@ -13,6 +13,19 @@ _RAMP = (np.array([0.0, 1.0]), np.array([1.0, 1.0]))
 
 
 @dataclass
+class RigidBody:
+    """A translating rigid convex body: the intersection of half-spaces.
+
+    planes: list of (point m, unit outward normal) at t = 0; velocity (3,) m/s; reference (3,) m,
+    the point (moving with the body) about which its moment is reported.
+    """
+
+    planes: list
+    velocity: tuple = (0.0, 0.0, 0.0)
+    reference: tuple = (0.0, 0.0, 0.0)
+
+
+@dataclass
 class Loads:
     """Loads and boundary conditions, SI units.
 
@@ -21,8 +34,9 @@ class Loads:
     (times s, values -). fixed: list of (node set name, dofs string such as 'xyz').
     prescribed: list of (node set, dofs, displacement m) scaled by bc_amplitude; the
     displacement is a scalar or an array (nodes in the set, len(dofs)).
-    planes: rigid half-spaces as (point m, unit normal into the free side, velocity m/s), in
-    penalty contact with the nodes of node set contact_set; contact_stiffness N/m per node
+    planes: rigid half-spaces as (point m, unit normal into the free side, velocity m/s);
+    bodies: RigidBody list (convex polyhedra such as the keratome); both in penalty contact
+    with the nodes of node set contact_set; contact_stiffness N/m per node
     (default: 10 x the P-wave modulus times the mean element size); friction: Coulomb
     coefficient (default 0), regularised below the slip speed friction_v_eps (m/s).
     """
@@ -34,6 +48,7 @@ class Loads:
     prescribed: list = field(default_factory=list)
     bc_amplitude: tuple = _RAMP
     planes: list = field(default_factory=list)
+    bodies: list = field(default_factory=list)
     contact_set: str = None
     contact_stiffness: float = None
     friction: float = 0.0
@@ -70,9 +85,11 @@ class Model:
     bc_t: np.ndarray
     bc_v: np.ndarray
     contact_nodes: np.ndarray
+    body_ptr: np.ndarray
     plane_p: np.ndarray
     plane_n: np.ndarray
-    plane_v: np.ndarray
+    body_v: np.ndarray
+    body_ref: np.ndarray
     contact_stiffness: float
     friction: float
     friction_v_eps: float
@@ -195,7 +212,8 @@ def build_model(mesh, material, loads=None, rule="reduced", hourglass=0.05,
         dofs.append(d)
         vals.append(disp.ravel().copy())
     bc_dofs, bc_vals = np.concatenate(dofs), np.concatenate(vals)
-    contact_nodes, plane_p, plane_n, plane_v, k_pen = _contact(mesh, loads, material, volume)
+    contact_nodes, body_ptr, plane_p, plane_n, body_v, body_ref, k_pen = _contact(
+        mesh, loads, material, volume)
     # a dof named twice keeps its last definition
     _, last = np.unique(bc_dofs[::-1], return_index=True)
     keep = np.sort(bc_dofs.size - 1 - last)
@@ -205,40 +223,47 @@ def build_model(mesh, material, loads=None, rule="reduced", hourglass=0.05,
                  node_elem=node_elem, node_local=node_local, facets=np.concatenate(fac),
                  facet_elem=np.concatenate(fel), facet_p=np.concatenate(fp), f_nodal=f_nodal,
                  load_t=load_t, load_v=load_v, bc_dofs=bc_dofs[keep], bc_vals=bc_vals[keep],
-                 bc_t=bc_t, bc_v=bc_v, contact_nodes=contact_nodes, plane_p=plane_p,
-                 plane_n=plane_n, plane_v=plane_v, contact_stiffness=k_pen,
+                 bc_t=bc_t, bc_v=bc_v, contact_nodes=contact_nodes, body_ptr=body_ptr,
+                 plane_p=plane_p, plane_n=plane_n, body_v=body_v, body_ref=body_ref,
+                 contact_stiffness=k_pen,
                  friction=float(loads.friction), friction_v_eps=float(loads.friction_v_eps))
 
 
 def _contact(mesh, loads, material, volume):
-    """Flat contact arrays: nodes (k,), plane points/normals/velocities (np, 3), stiffness N/m."""
-    planes = loads.planes
+    """Flat contact arrays: nodes (k,), body_ptr (nb+1,), plane points/normals (np, 3), body
+    velocities and reference points (nb, 3), penalty stiffness N/m."""
+    bodies = [RigidBody([(p[0], p[1])], p[2] if len(p) > 2 else (0.0, 0.0, 0.0), p[0])
+              for p in loads.planes] + list(loads.bodies)
     if not (math.isfinite(loads.friction) and loads.friction >= 0):
         raise FEInputError(f"friction coefficient must be >= 0, got {loads.friction!r}")
     if not (loads.friction_v_eps > 0):
         raise FEInputError(f"friction_v_eps must be positive, got {loads.friction_v_eps!r}")
-    if planes and loads.contact_set is None:
-        raise FEInputError("contact planes given without a contact_set of nodes")
+    if bodies and loads.contact_set is None:
+        raise FEInputError("contact planes or bodies given without a contact_set of nodes")
     nodes = np.zeros(0, np.int64)
     if loads.contact_set is not None:
         if loads.contact_set not in mesh.node_sets:
             raise FEInputError(f"unknown node set {loads.contact_set!r}; known: {sorted(mesh.node_sets)}")
         nodes = np.asarray(mesh.node_sets[loads.contact_set], dtype=np.int64)
-    p = np.zeros((len(planes), 3))
-    n = np.zeros((len(planes), 3))
-    vel = np.zeros((len(planes), 3))
-    for j, plane in enumerate(planes):
-        point, normal = plane[0], plane[1]
-        p[j] = _finite("contact plane point", point)
-        nrm = _finite("contact plane normal", normal)
-        if np.linalg.norm(nrm) == 0:
-            raise FEInputError("contact plane normal must be non-zero")
-        n[j] = nrm / np.linalg.norm(nrm)
-        vel[j] = _finite("contact plane velocity", plane[2]) if len(plane) > 2 else 0.0
+    ptr, pts, nrms, vel, ref = [0], [], [], [], []
+    for body in bodies:
+        if not body.planes:
+            raise FEInputError("a rigid body needs at least one plane")
+        for point, normal in body.planes:
+            nrm = _finite("contact plane normal", normal)
+            if np.linalg.norm(nrm) == 0:
+                raise FEInputError("contact plane normal must be non-zero")
+            pts.append(_finite("contact plane point", point))
+            nrms.append(nrm / np.linalg.norm(nrm))
+        ptr.append(len(pts))
+        vel.append(_finite("rigid body velocity", body.velocity))
+        ref.append(_finite("rigid body reference point", body.reference))
     k = loads.contact_stiffness
     if k is None:
         modulus = material.bulk_modulus + 4.0 / 3.0 * material.shear_modulus0
         k = 10.0 * modulus * float(np.mean(volume)) ** (1.0 / 3.0)
     if not (math.isfinite(k) and k > 0):
         raise FEInputError(f"contact_stiffness must be positive, got {k!r}")
-    return nodes, p, n, vel, float(k)
+    shape = lambda a: np.array(a, dtype=np.float64).reshape(-1, 3)  # noqa: E731
+    return (nodes, np.array(ptr, dtype=np.int64), shape(pts), shape(nrms), shape(vel), shape(ref),
+            float(k))

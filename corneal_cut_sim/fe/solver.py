@@ -59,7 +59,10 @@ class ExplicitSolver:
         self.sig_vm = np.zeros(ne)
         self.dt_e = np.full(ne, np.inf)
         self.frames = np.tile(np.eye(3).ravel(), (ne, m.dndx.shape[1], 1))
-        self.plane_force = np.zeros((m.plane_p.shape[0], 3))
+        self.body_wrench = np.zeros((m.body_v.shape[0], 6))
+        # rigid-body geometry is state: a pose-driven body is moved by set_body_motion
+        self.plane_p, self.plane_n = m.plane_p.copy(), m.plane_n.copy()
+        self.body_v, self.body_ref = m.body_v.copy(), m.body_ref.copy()
         self.en = np.zeros(K.N_EN)
         self.clock = np.zeros(K.N_CK)
 
@@ -75,12 +78,13 @@ class ExplicitSolver:
             self.X, m.mesh.elems, m.dndx, m.wdet, m.gamma, m.hg_scale, m.char_len, m.rho_e,
             m.elem_mass, m.node_ptr, m.node_elem, m.node_local, m.facets, m.facet_elem,
             m.facet_p, m.f_nodal, m.load_t, m.load_v, m.bc_dofs, m.bc_vals, m.bc_t, m.bc_v,
-            m.contact_nodes, m.plane_p, m.plane_n, m.plane_v, m.contact_stiffness, m.friction,
+            m.contact_nodes, m.body_ptr, self.plane_p, self.plane_n, self.body_v, self.body_ref,
+            m.contact_stiffness, m.friction,
             m.friction_v_eps, m.params, m.material.failure_stress_pa, self.damping, self.adaptive_dr, self.dt_max,
             self.dt_fixed, self.safety,
             self.x, self.v, self.v_old, self.mass, self.alive, self.node_nalive, self.fe,
             self.f_int, self.f_int_prev, self.dx_prev, self.f_ext, self.react, self.e_int,
-            self.e_strain, self.sig_vm, self.dt_e, self.frames, self.plane_force, self.en,
+            self.e_strain, self.sig_vm, self.dt_e, self.frames, self.body_wrench, self.en,
             self.clock, float(t_end), int(max_steps),
             float(hold_time))
         if status == K.INVERTED:
@@ -152,6 +156,29 @@ class ExplicitSolver:
         e["balance_error"] = e["external_work"] - (e["kinetic"] + e["internal"] + e["damping"]
                                                    + e["deleted"])
         return e
+
+    def set_body_motion(self, b, points, normals, reference, velocity):
+        """Place rigid body b now: its planes through ``points`` (k, 3) m with outward ``normals``
+        (k, 3), moment reference point (3,) m, moving on at ``velocity`` (3,) m/s."""
+        m = self.model
+        lo, hi = m.body_ptr[b], m.body_ptr[b + 1]
+        points, normals = np.asarray(points, float), np.asarray(normals, float)
+        if points.shape != (hi - lo, 3) or normals.shape != (hi - lo, 3):
+            raise FEInputError(f"body {b} has {hi - lo} planes: points and normals must be ({hi - lo}, 3)")
+        vel = np.asarray(velocity, float)
+        if not (np.all(np.isfinite(points)) and np.all(np.isfinite(normals)) and np.all(np.isfinite(vel))
+                and np.all(np.isfinite(reference))):
+            raise FEInputError("body motion contains NaN or Inf")
+        t = self.time
+        self.plane_p[lo:hi] = points - vel * t
+        self.plane_n[lo:hi] = normals / np.linalg.norm(normals, axis=1, keepdims=True)
+        self.body_ref[b] = np.asarray(reference, float) - vel * t
+        self.body_v[b] = vel
+
+    @property
+    def plane_force(self):
+        """Force (N) on each rigid body, (nb, 3): a view of body_wrench."""
+        return self.body_wrench[:, :3]
 
     @property
     def displacement(self):

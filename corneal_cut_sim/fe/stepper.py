@@ -1,7 +1,7 @@
 """Central-difference time stepper (numba). One call advances the state to t_end.
 
 Per step n:  f_int^n (element kernel) -> deletion (Eq. 4) -> gather -> f_ext^n (pressure,
-nodal loads, rigid-plane contact with friction) -> dt^{n+1/2} from the current tangent stiffness -> velocity update with
+nodal loads, rigid-body contact with friction) -> dt^{n+1/2} from the current tangent stiffness -> velocity update with
 mass-proportional damping alpha (fixed, or adaptive dynamic relaxation by Underwood's Rayleigh
 quotient) -> prescribed dofs -> energies -> x^{n+1} = x^n + dt v^{n+1/2}.
 """
@@ -10,7 +10,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from corneal_cut_sim.fe.kernels import (CK_ALPHA, add_plane_contact, CK_DT, CK_DTCRIT, CK_STEPS, CK_T, DT_ABOVE_STABLE,
+from corneal_cut_sim.fe.kernels import (CK_ALPHA, add_rigid_contact, CK_DT, CK_DTCRIT, CK_STEPS, CK_T, DT_ABOVE_STABLE,
                                         EN_DAMP, EN_EXT, EN_HG, EN_KIN,
                                         INVERTED, MAX_STEPS, NONFINITE, OK, add_follower_pressure,
                                         delete_failed, element_forces, gather_nodal, interp)
@@ -96,10 +96,10 @@ def _external_nodal(f_nodal, lam, f_int, f_int_prev, f_ext):
 @njit(cache=True)
 def advance(X, conn, dndx, wdet, gamma, hg_scale, char_len, rho_e, elem_mass, node_ptr,
             node_elem, node_local, facets, facet_elem, facet_p, f_nodal, load_t, load_v,
-            bc_dofs, bc_vals, bc_t, bc_v, contact_nodes, plane_p, plane_n, plane_v, k_pen, mu,
-            v_eps, params, fail_stress, damping, adaptive_dr, dt_max, dt_fixed, safety,
+            bc_dofs, bc_vals, bc_t, bc_v, contact_nodes, body_ptr, plane_p, plane_n, body_v,
+            body_ref, k_pen, mu, v_eps, params, fail_stress, damping, adaptive_dr, dt_max, dt_fixed, safety,
             x, v, v_old, mass, alive, node_nalive, fe, f_int, f_int_prev, dx_prev, f_ext, react,
-            e_int, e_strain, sig_vm, dt_e, frames, plane_force, en, clock,
+            e_int, e_strain, sig_vm, dt_e, frames, body_wrench, en, clock,
             t_end, max_steps, hold_time):
     """Advance the state to time t_end (s) or max_steps steps.
 
@@ -128,8 +128,8 @@ def advance(X, conn, dndx, wdet, gamma, hg_scale, char_len, rho_e, elem_mass, no
         _external_nodal(f_nodal, lam, f_int, f_int_prev, f_ext)
         gather_nodal(fe, node_ptr, node_elem, node_local, f_int)
         add_follower_pressure(x, facets, facet_elem, facet_p, lam, alive, f_ext)
-        dt_contact = add_plane_contact(x, v, mass, t, contact_nodes, plane_p, plane_n, plane_v,
-                                       k_pen, mu, v_eps, f_ext, plane_force)
+        dt_contact = add_rigid_contact(x, v, mass, t, contact_nodes, body_ptr, plane_p, plane_n,
+                                       body_v, body_ref, k_pen, mu, v_eps, f_ext, body_wrench)
         if dt_contact < np.inf:  # springs in series with the elements: add the frequencies
             dt_crit = 1.0 / math.sqrt(1.0 / dt_crit ** 2 + 1.0 / dt_contact ** 2)
         # trapezoidal external work over the last step, like the element work in e_int

@@ -1,0 +1,77 @@
+"""Rigid keratome (slit knife): a flat blade whose triangular tip reaches the full width at a
+given distance from the tip (paper: 3.2 mm at 1.6 mm), as a convex polyhedron for the contact
+kernel.
+
+Blade frame: +x the insertion direction (the tip points along it), +y lateral (width), +z the
+blade normal (thickness). A pose is the tip position (m) and the orientation of that frame as a
+unit quaternion (x, y, z, w), the ROS convention of geometry_msgs/Pose.
+"""
+from dataclasses import dataclass
+
+import numpy as np
+
+from corneal_cut_sim.fe.errors import FEInputError
+
+
+@dataclass(frozen=True)
+class Keratome:
+    """Blade geometry, m. thickness_m is the contact thickness of the flat blade (no bevel
+    modelled yet); length_m is the blade length behind the point of full width."""
+
+    full_width_m: float = 3.2e-3
+    full_width_at_m: float = 1.6e-3
+    thickness_m: float = 0.15e-3
+    length_m: float = 4.0e-3
+
+    def __post_init__(self):
+        for name in ("full_width_m", "full_width_at_m", "thickness_m", "length_m"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
+                raise FEInputError(f"keratome {name} must be a positive number, got {v!r}")
+
+    def width_at(self, insertion_m):
+        """Blade width (m) at a distance behind the tip (m): the width of the cut so far."""
+        s = np.clip(np.asarray(insertion_m, float), 0.0, None)
+        return np.minimum(s / self.full_width_at_m, 1.0) * self.full_width_m
+
+    def local_planes(self):
+        """(points (7, 3), outward normals (7, 3)) of the blade in its own frame."""
+        half_w, L = 0.5 * self.full_width_m, self.full_width_at_m
+        half_t, back = 0.5 * self.thickness_m, -(self.full_width_at_m + self.length_m)
+        e = np.hypot(half_w, L)
+        pts = np.array([[0, 0, half_t], [0, 0, -half_t],          # faces
+                        [0, 0, 0], [0, 0, 0],                      # cutting edges through the tip
+                        [-L, half_w, 0], [-L, -half_w, 0],         # lateral sides
+                        [back, 0, 0]], dtype=float)                # back
+        nrm = np.array([[0, 0, 1], [0, 0, -1],
+                        [half_w / e, L / e, 0], [half_w / e, -L / e, 0],
+                        [0, 1, 0], [0, -1, 0],
+                        [-1, 0, 0]], dtype=float)
+        return pts, nrm
+
+    def world_planes(self, tip_position, rotation):
+        """Planes in the world: tip (3,) m and rotation matrix (3, 3) of the blade frame."""
+        pts, nrm = self.local_planes()
+        r = np.asarray(rotation, float)
+        return np.asarray(tip_position, float) + pts @ r.T, nrm @ r.T
+
+    def contains(self, points, tip_position, rotation):
+        """Boolean (n,): points (n, 3) m inside the blade."""
+        p, n = self.world_planes(tip_position, rotation)
+        g = np.einsum("kj,nj->nk", n, np.asarray(points, float)) - np.einsum("kj,kj->k", n, p)
+        return np.all(g < 0, axis=1)
+
+
+def quaternion_to_matrix(q, tol=1e-6):
+    """Rotation matrix (3, 3) of a unit quaternion (x, y, z, w). Raises FEInputError if it is not
+    unit within tol or not finite."""
+    q = np.asarray(q, float)
+    if q.shape != (4,) or not np.all(np.isfinite(q)):
+        raise FEInputError(f"quaternion must be 4 finite numbers (x, y, z, w), got {q!r}")
+    norm = np.linalg.norm(q)
+    if abs(norm - 1.0) > tol:
+        raise FEInputError(f"quaternion is not unit: |q| = {norm:.6g}")
+    x, y, z, w = q / norm
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])

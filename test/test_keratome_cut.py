@@ -1,0 +1,71 @@
+"""The rigid keratome as a convex body in the contact kernel: geometry, and a tissue block cut by
+element deletion (Eq. 4) in front of its edges."""
+import numpy as np
+import pytest
+
+from corneal_cut_sim.fe.errors import FEInputError
+from corneal_cut_sim.fe.material import CorneaMaterial
+from corneal_cut_sim.fe.mesh import box_mesh
+from corneal_cut_sim.fe.model import Loads, RigidBody, build_model
+from corneal_cut_sim.fe.solver import ExplicitSolver
+from corneal_cut_sim.scenario.keratome import Keratome, quaternion_to_matrix
+
+# blade frame: insertion -z, width along x, blade normal -y (right-handed)
+ROT = np.column_stack([(0.0, 0.0, -1.0), (1.0, 0.0, 0.0), (0.0, -1.0, 0.0)])
+V = 2e-3  # m/s
+
+
+def test_blade_geometry():
+    k = Keratome()
+    assert k.width_at(0.8e-3) == pytest.approx(1.6e-3) and k.width_at(5e-3) == pytest.approx(3.2e-3)
+    eye = np.eye(3)
+    inside = k.contains(np.array([[-1.6e-3, 1.59e-3, 0], [-1.0e-3, 1.2e-3, 0], [-1e-3, 0, 0.1e-3],
+                                  [1e-6, 0, 0], [-2e-3, 0, 0]]), np.zeros(3), eye)
+    assert inside.tolist() == [True, False, False, False, True]
+    np.testing.assert_allclose(quaternion_to_matrix([0, 0, np.sin(0.25), np.cos(0.25)]) @ [1, 0, 0],
+                               [np.cos(0.5), np.sin(0.5), 0], atol=1e-12)
+    with pytest.raises(FEInputError, match="not unit"):
+        quaternion_to_matrix([0, 0, 0, 2.0])
+    with pytest.raises(FEInputError, match="thickness_m"):
+        Keratome(thickness_m=0.0)
+
+
+def _cut(failure_stress, t_end):
+    mesh = box_mesh(20, 6, 4, (5e-3, 1.5e-3, 1e-3), origin=(-2.5e-3, -0.75e-3, -1e-3))
+    tip0 = np.array([0.0, 0.0, 0.1e-3])
+    pts, nrm = Keratome().world_planes(tip0, ROT)
+    loads = Loads(fixed=[("z0", "xyz")], contact_set="all",
+                  bodies=[RigidBody(list(zip(pts, nrm)), (0.0, 0.0, -V), tip0)])
+    model = build_model(mesh, CorneaMaterial(failure_stress_pa=failure_stress), loads,
+                        mass_scale_factor=1e4)
+    s = ExplicitSolver(model, damping=1e3)
+    forces = []
+    for t in np.arange(0.025, t_end + 1e-9, 0.025):
+        s.advance_to(t)
+        forces.append(s.body_wrench[0].copy())
+    return s, mesh, np.array(forces)
+
+
+def test_blade_cuts_a_block_along_its_path():
+    s, mesh, w = _cut(2e6, 0.35)
+    assert np.all(np.isfinite(w)) and np.all(np.isfinite(s.x))
+    assert np.all(w[:, 2] >= 0.0)  # the tissue resists insertion (force on the blade along +z)
+    assert w[:, 2].max() > 0.05
+    dead = np.flatnonzero(s.alive == 0)
+    assert dead.size > 0
+    c = mesh.nodes[mesh.elems[dead]].mean(axis=1)
+    depth = V * 0.35 - 0.1e-3
+    h = 0.25e-3
+    assert np.all(np.abs(c[:, 1]) < h)  # only on the blade plane
+    assert np.all(np.abs(c[:, 0]) < 0.5 * Keratome().width_at(depth) + h)  # within the cut width
+    # no live tissue node deep inside the blade
+    live_nodes = np.unique(mesh.elems[s.alive == 1])
+    tip = np.array([0.0, 0.0, 0.1e-3 - V * s.time])
+    thin = Keratome(thickness_m=0.05e-3, full_width_m=3.0e-3)
+    assert not thin.contains(s.x[live_nodes], tip + [0, 0, 0.1e-3], ROT).any()
+
+
+def test_without_failure_the_blade_only_indents():
+    s, _, w = _cut(np.inf, 0.2)
+    assert (s.alive == 1).all()
+    assert w[-1, 2] > w[len(w) // 2, 2] > 0.0  # force keeps rising
