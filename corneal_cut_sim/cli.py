@@ -41,6 +41,33 @@ def cmd_bench(args):
     return 0
 
 
+def cmd_simulate(args):
+    from corneal_cut_sim.config import load_insertion_config
+    from corneal_cut_sim.fe.errors import FEInputError, InstabilityError
+    from corneal_cut_sim.scenario.insertion import Insertion, write_csv
+    from corneal_cut_sim.units import mm_s_to_m_s, mmhg_to_pa
+    try:
+        if not args.velocity_mm_s > 0:
+            raise FEInputError(f"--velocity-mm-s must be positive, got {args.velocity_mm_s}")
+        if not 0.0 <= args.iop_mmhg <= 60.0:
+            raise FEInputError(f"--iop-mmhg must lie in 0-60 mmHg, got {args.iop_mmhg}")
+        cfg = load_insertion_config(args.config, velocity_m_s=mm_s_to_m_s(args.velocity_mm_s),
+                                    iop_pa=mmhg_to_pa(args.iop_mmhg), mesh=args.mesh)
+        run = Insertion(cfg)
+        n = int(round((cfg.approach_m + cfg.travel_m) / cfg.velocity_m_s * cfg.sample_rate_hz)
+                + round(cfg.hold_s * cfg.sample_rate_hz)) + 1
+        bar = _progress(n, "insertion")
+        rows = run.run(progress=bar.update)
+        bar.close()
+    except (FEInputError, InstabilityError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    write_csv(args.out, rows)
+    print(f"wrote {args.out}: {len(rows)} samples, peak axial force {rows[:, 8].max():.4f} N, "
+          f"{int(rows[-1, 9])} elements deleted")
+    return 0
+
+
 def build_parser():
     p = argparse.ArgumentParser(prog="corneal-cut-sim", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -54,6 +81,13 @@ def build_parser():
     b.add_argument("--threads", default="1,2", help="numba thread counts")
     b.add_argument("--min-time", type=float, default=0.5, help="seconds per timing (s)")
     b.set_defaults(func=cmd_bench)
+    sm = sub.add_parser("simulate", help="one keratome insertion into the pressurised cornea -> CSV")
+    sm.add_argument("--velocity-mm-s", type=float, required=True, help="blade speed (mm/s)")
+    sm.add_argument("--iop-mmhg", type=float, required=True, help="intraocular pressure (mmHg)")
+    sm.add_argument("--mesh", default="realtime", help="mesh preset: realtime or paper")
+    sm.add_argument("--config", default=None, help="scenario YAML (SI units)")
+    sm.add_argument("--out", required=True, help="CSV path")
+    sm.set_defaults(func=cmd_simulate)
     return p
 
 

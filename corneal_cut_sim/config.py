@@ -27,6 +27,69 @@ def config_dir():
     return here
 
 
+def _checked_values(cls, data, where):
+    """Validate a mapping against the fields of dataclass cls: known keys, numbers or strings."""
+    if not isinstance(data, dict):
+        raise FEInputError(f"{where} must be a mapping of key: value")
+    known = {f.name: f for f in fields(cls)}
+    unknown = sorted(set(data) - set(known))
+    if unknown:
+        raise FEInputError(f"unknown key(s) {unknown} in {where}; known: {sorted(known)}")
+    values = {}
+    for key, value in data.items():
+        if key == "equivalent_strain":
+            if not isinstance(value, str):
+                raise FEInputError(f"{key} in {where} must be a string, got {value!r}")
+        elif isinstance(value, bool) and known[key].type in (bool, "bool"):
+            pass
+        elif isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise FEInputError(f"{key} in {where} must be a number in SI units, got {value!r}")
+        else:
+            value = float(value)
+            if math.isnan(value):
+                raise FEInputError(f"{key} in {where} is NaN")
+        values[key] = value
+    return values
+
+
+def _read_yaml(path, what):
+    try:
+        return yaml.safe_load(Path(path).read_text()) or {}
+    except (OSError, yaml.YAMLError) as exc:
+        raise FEInputError(f"cannot read {what} {path}: {exc}") from exc
+
+
+def load_insertion_config(path=None, **overrides):
+    """InsertionConfig from an optional YAML file (scalar keys of InsertionConfig plus the
+    mappings material, geometry, keratome) and keyword overrides (SI units)."""
+    from corneal_cut_sim.scenario.eye_mesh import EyeGeometry
+    from corneal_cut_sim.scenario.insertion import InsertionConfig
+    from corneal_cut_sim.scenario.keratome import Keratome
+    data = dict(_read_yaml(path, "scenario config")) if path is not None else {}
+    if not isinstance(data, dict):
+        raise FEInputError(f"scenario config {path} must be a mapping of key: value")
+    nested = {"material": CorneaMaterial, "geometry": EyeGeometry, "keratome": Keratome}
+    kwargs = {}
+    material_data = dict(_read_yaml(config_dir() / "cornea_material.yaml", "material config"))
+    material_data.setdefault("failure_stress_pa", 1.0e6)
+    if "material" in data:
+        material_data.update(data.pop("material") or {})
+    for key, cls in nested.items():
+        sub = material_data if key == "material" else data.pop(key, None)
+        if sub is not None:
+            kwargs[key] = cls(**_checked_values(cls, sub, f"{path or 'defaults'}: {key}"))
+    if "mesh" in data and not isinstance(data["mesh"], str):
+        raise FEInputError(f"mesh in {path} must be a preset name")
+    mesh = data.pop("mesh", None)
+    kwargs.update(_checked_values(InsertionConfig, data, f"scenario config {path}"))
+    if mesh is not None:
+        kwargs["mesh"] = mesh
+    kwargs.update(overrides)
+    if "half" in kwargs:
+        kwargs["half"] = bool(kwargs["half"])
+    return InsertionConfig(**kwargs)
+
+
 def load_material(path=None):
     """CorneaMaterial from a YAML mapping (default: config/cornea_material.yaml).
 

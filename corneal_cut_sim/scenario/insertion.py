@@ -1,0 +1,152 @@
+"""A keratome insertion into the pressurised corneal dome, sampled like the experiment (200 Hz).
+
+The blade enters the anterior surface at `entry_x_m` on the meridian y = 0, at `angle_deg`
+below the local tangent, heading towards the apex; its width lies across the meridian, so the
+problem is symmetric about y = 0. Phases: IOP applied and brought to equilibrium (dynamic
+relaxation), approach (`approach_m` to the surface), constant-speed insertion over `travel_m`,
+then the blade holds still for `hold_s`.
+"""
+import math
+import os
+import tempfile
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from corneal_cut_sim.fe.errors import FEInputError
+from corneal_cut_sim.fe.material import CorneaMaterial
+from corneal_cut_sim.fe.model import Loads, RigidBody, build_model
+from corneal_cut_sim.fe.solver import ExplicitSolver
+from corneal_cut_sim.scenario.eye_mesh import EyeGeometry, eye_mesh
+from corneal_cut_sim.scenario.keratome import Keratome
+
+CSV_HEADER = ("time_s,insertion_m,force_x_n,force_y_n,force_z_n,torque_x_nm,torque_y_nm,"
+              "torque_z_nm,axial_force_n,deleted_elements,kinetic_energy_j,internal_energy_j")
+
+
+@dataclass
+class InsertionConfig:
+    """Everything a run needs, SI units."""
+
+    velocity_m_s: float = 2e-3
+    iop_pa: float = 15 * 133.322387415
+    mesh: str = "realtime"
+    half: bool = False
+    geometry: EyeGeometry = field(default_factory=EyeGeometry)
+    keratome: Keratome = field(default_factory=Keratome)
+    material: CorneaMaterial = field(default_factory=lambda: CorneaMaterial(failure_stress_pa=1.0e6))
+    entry_x_m: float = -3e-3
+    angle_deg: float = 25.0
+    approach_m: float = 0.2e-3
+    travel_m: float = 3.5e-3
+    hold_s: float = 0.2
+    sample_rate_hz: float = 200.0
+    mass_scale_factor: float = 1e3
+    damping_1_s: float = 300.0
+
+    def check(self):
+        if not (math.isfinite(self.velocity_m_s) and self.velocity_m_s > 0):
+            raise FEInputError(f"velocity must be positive, got {self.velocity_m_s!r} m/s")
+        if not (0.0 <= self.iop_pa <= 60 * 133.322387415):
+            raise FEInputError(f"IOP must lie in 0-60 mmHg, got {self.iop_pa / 133.322387415:.4g} mmHg")
+        if self.approach_m <= 0:
+            raise FEInputError("the blade must start outside the tissue: approach_m must be > 0 "
+                               f"(got {self.approach_m!r} m)")
+        for name in ("travel_m", "sample_rate_hz", "mass_scale_factor"):
+            if not getattr(self, name) > 0:
+                raise FEInputError(f"{name} must be positive, got {getattr(self, name)!r}")
+        if not (0.0 < self.angle_deg < 90.0):
+            raise FEInputError(f"angle_deg must lie in (0, 90), got {self.angle_deg!r}")
+
+
+class Insertion:
+    """The model of one run: build, pressurise, then drive the blade."""
+
+    def __init__(self, cfg):
+        cfg.check()
+        self.cfg = cfg
+        g = cfg.geometry
+        self.mesh = eye_mesh(g, cfg.mesh, half=cfg.half)
+        R, t = g.radius_m, g.thickness_m
+        xe = cfg.entry_x_m
+        if abs(xe) >= 0.5 * g.diameter_m:
+            raise FEInputError("the entry point must lie on the cornea (|entry_x_m| < diameter / 2)")
+        centre = np.array([0.0, 0.0, -(R - t)])
+        entry = np.array([xe, 0.0, math.sqrt(R * R - xe * xe) - (R - t)])
+        n_s = (entry - centre) / R
+        t_s = np.array([n_s[2], 0.0, -n_s[0]])
+        a = math.radians(cfg.angle_deg)
+        self.axis = math.cos(a) * t_s - math.sin(a) * n_s  # insertion direction (unit)
+        lateral = np.array([0.0, 1.0, 0.0])
+        self.rotation = np.column_stack([self.axis, lateral, np.cross(self.axis, lateral)])
+        self.entry = entry
+        self.tip0 = entry - cfg.approach_m * self.axis
+        pts, nrm = cfg.keratome.world_planes(self.tip0, self.rotation)
+        if cfg.keratome.contains(self.mesh.nodes, self.tip0, self.rotation).any():
+            raise FEInputError("the start pose has the blade already inside the tissue")
+        fixed = [("limbus", "xyz")] + ([("symmetry", "y")] if cfg.half else [])
+        loads = Loads(pressures=[("posterior", cfg.iop_pa)], fixed=fixed, contact_set="all",
+                      bodies=[RigidBody(list(zip(pts, nrm)), (0.0, 0.0, 0.0), self.tip0)],
+                      load_amplitude=(np.array([0.0, 1e-3]), np.array([0.0, 1.0])))
+        self.model = build_model(self.mesh, cfg.material, loads,
+                                 mass_scale_factor=cfg.mass_scale_factor)
+        self.solver = ExplicitSolver(self.model, damping=cfg.damping_1_s)
+
+    def full_model_wrench(self, w):
+        """The wrench (6,) of the whole eye: a half model (symmetric about y = 0) carries half of
+        F_x, F_z and M_y, and none of F_y, M_x, M_z (moments about the tip)."""
+        w = np.array(w, dtype=float)
+        if self.cfg.half:
+            w = w * np.array([2.0, 0.0, 2.0, 0.0, 2.0, 0.0])
+        return w
+
+    def pressurise(self):
+        """Apply the IOP and relax to equilibrium; returns the DR steps taken."""
+        return self.solver.solve_static(1e-3, tol=1e-4)
+
+    def run(self, progress=None):
+        """Pressurise, then approach, insert and hold. Returns rows (n, 12) as in CSV_HEADER."""
+        cfg, s = self.cfg, self.solver
+        self.pressurise()
+        t_start = s.time
+        pts, nrm = cfg.keratome.world_planes(self.tip0, self.rotation)
+        s.set_body_motion(0, pts, nrm, self.tip0, cfg.velocity_m_s * self.axis)
+        t_move = (cfg.approach_m + cfg.travel_m) / cfg.velocity_m_s
+        n_move = int(round(t_move * cfg.sample_rate_hz))
+        n_hold = int(round(cfg.hold_s * cfg.sample_rate_hz))
+        dt = 1.0 / cfg.sample_rate_hz
+        rows = np.zeros((n_move + n_hold + 1, 12))
+        for k in range(n_move + n_hold + 1):
+            t_rel = k * dt
+            if k == n_move + 1:  # stop the blade where it is
+                tip = self.tip0 + cfg.velocity_m_s * t_move * self.axis
+                p2, n2 = cfg.keratome.world_planes(tip, self.rotation)
+                s.set_body_motion(0, p2, n2, tip, np.zeros(3))
+            s.advance_to(t_start + t_rel)
+            travel = cfg.velocity_m_s * min(t_rel, t_move)
+            w = self.full_model_wrench(s.body_wrench[0])
+            e = s.energies()
+            rows[k] = (t_rel, travel - cfg.approach_m, *w, -float(w[:3] @ self.axis),
+                       float((s.alive == 0).sum()), e["kinetic"], e["internal"])
+            if progress:
+                progress()
+        return rows
+
+
+def write_csv(path, rows):
+    """Write rows under CSV_HEADER atomically (a temporary file renamed into place)."""
+    path = os.fspath(path)
+    folder = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".csv", dir=folder)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(CSV_HEADER + "\n")
+            for r in rows:
+                r = np.asarray(r, dtype=float) + 0.0  # no negative zeros
+                fh.write(",".join([f"{r[0]:.6f}", f"{r[1]:.9e}"] + [f"{v:.9e}" for v in r[2:9]]
+                                  + [str(int(r[9]))] + [f"{v:.9e}" for v in r[10:]]) + "\n")
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise

@@ -1,0 +1,66 @@
+"""`corneal-cut-sim simulate`: the CSV contract, determinism, and bad input at the edge."""
+import re
+
+import numpy as np
+import pytest
+
+from corneal_cut_sim.cli import main
+from corneal_cut_sim.scenario.insertion import CSV_HEADER
+
+TINY = "half: true\ntravel_m: 0.4e-3\nhold_s: 0.02\n"
+
+
+@pytest.fixture(scope="module")
+def tiny_runs(tmp_path_factory):
+    d = tmp_path_factory.mktemp("sim")
+    cfg = d / "tiny.yaml"
+    cfg.write_text(TINY)
+    outs = []
+    for k in range(2):
+        out = d / f"run{k}.csv"
+        assert main(["simulate", "--velocity-mm-s", "2", "--iop-mmhg", "15", "--config", str(cfg),
+                     "--out", str(out)]) == 0
+        outs.append(out)
+    return outs
+
+
+def test_csv_contract(tiny_runs):
+    text = tiny_runs[0].read_text().splitlines()
+    assert text[0] == CSV_HEADER
+    data = np.loadtxt(tiny_runs[0], delimiter=",", skiprows=1)
+    assert data.shape[1] == 12 and np.all(np.isfinite(data))
+    np.testing.assert_allclose(np.diff(data[:, 0]), 1 / 200, atol=1e-9)  # 200 Hz
+    assert data[0, 1] < 0 < data[-1, 1]  # insertion negative before contact
+    assert np.all(data[data[:, 1] < -0.05e-3, 8] == 0)  # no force well before contact
+    assert data[:, 8].max() > 0.01  # the tissue resists insertion
+    assert np.all(data[:, 3] == 0)  # half model: no lateral force by symmetry
+
+
+def test_deterministic_byte_identical(tiny_runs):
+    assert tiny_runs[0].read_bytes() == tiny_runs[1].read_bytes()
+
+
+@pytest.mark.parametrize("args,match", [
+    (["--velocity-mm-s", "0", "--iop-mmhg", "15"], "velocity"),
+    (["--velocity-mm-s", "2", "--iop-mmhg", "75"], "0-60 mmHg"),
+    (["--velocity-mm-s", "2", "--iop-mmhg", "15", "--mesh", "huge"], "unknown mesh preset"),
+])
+def test_bad_cli_input(tmp_path, capsys, args, match):
+    out = tmp_path / "x.csv"
+    assert main(["simulate", *args, "--out", str(out)]) == 2
+    assert match in capsys.readouterr().err
+    assert not out.exists() and not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("text,match", [("speed: 3\n", "unknown key"),
+                                        ("approach_m: '2 mm'\n", "must be a number"),
+                                        ("approach_m: -1.0e-3\n", "already inside|outside the tissue"),
+                                        ("material:\n  b: -2\n", "b must be positive")])
+def test_bad_config(tmp_path, capsys, text, match):
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(text)
+    out = tmp_path / "x.csv"
+    assert main(["simulate", "--velocity-mm-s", "2", "--iop-mmhg", "15", "--config", str(cfg),
+                 "--out", str(out)]) == 2
+    assert re.search(match, capsys.readouterr().err)
+    assert not out.exists()
