@@ -24,7 +24,8 @@ def _kernel_forces(model, x, frames=None):
     if frames is None:
         frames = np.tile(np.eye(3).ravel(), (ne, m.dndx.shape[1], 1))
     element_forces(x, X, np.zeros_like(x), 0.0, m.mesh.elems, m.dndx, m.wdet, m.gamma, m.hg_scale,
-                   m.char_len, m.rho_e, np.ones(ne, np.uint8), m.params, fe, *out, frames)
+                   m.char_len, m.rho_e, np.ones(ne, np.uint8), m.params, fe, *out, frames, np.inf,
+                   m.eps_f, np.zeros(ne), np.full(ne, -1.0))
     return fe, out
 
 

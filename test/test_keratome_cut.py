@@ -30,17 +30,17 @@ def test_blade_geometry():
         Keratome(thickness_m=0.0)
 
 
-def _cut(failure_stress, t_end):
+def _cut(failure_stress, t_end, fracture_energy=0.0, every=0.025):
     mesh = box_mesh(20, 6, 4, (5e-3, 1.5e-3, 1e-3), origin=(-2.5e-3, -0.75e-3, -1e-3))
     tip0 = np.array([0.0, 0.0, 0.1e-3])
     pts, nrm = Keratome().world_planes(tip0, ROT)
     loads = Loads(fixed=[("z0", "xyz")], contact_set="all",
                   bodies=[RigidBody(list(zip(pts, nrm)), (0.0, 0.0, -V), tip0)])
-    model = build_model(mesh, CorneaMaterial(failure_stress_pa=failure_stress), loads,
-                        mass_scale_factor=1e4)
+    mat = CorneaMaterial(failure_stress_pa=failure_stress, fracture_energy_j_m2=fracture_energy)
+    model = build_model(mesh, mat, loads, mass_scale_factor=1e4)
     s = ExplicitSolver(model, damping=1e3)
     forces = []
-    for t in np.arange(0.025, t_end + 1e-9, 0.025):
+    for t in np.arange(every, t_end + 1e-9, every):
         s.advance_to(t)
         forces.append(s.body_wrench[0].copy())
     return s, mesh, np.array(forces)
@@ -69,3 +69,15 @@ def test_without_failure_the_blade_only_indents():
     s, _, w = _cut(np.inf, 0.2)
     assert (s.alive == 1).all()
     assert w[-1, 2] > w[len(w) // 2, 2] > 0.0  # force keeps rising
+
+
+def test_fracture_energy_softening_keeps_the_blade_in_contact():
+    """Instant deletion frees the nodes at the edge and the force falls to zero until the next row
+    of elements; crack-band softening (G_c = 12.5 J/m^2, eps_f ~ 0.05 here) keeps the contact and
+    dissipates more energy."""
+    _, _, w0 = _cut(2e6, 0.3, 0.0, every=0.01)
+    s1, _, w1 = _cut(2e6, 0.3, 12.5, every=0.01)
+    after = slice(8, None)  # from first contact (tip at the surface after 0.05 s)
+    assert (w0[after, 2] < 1e-4).mean() > 0.1
+    assert (w1[after, 2] < 1e-4).mean() == 0.0
+    assert (s1.alive == 0).sum() > 0 and s1.dmg.max() == 1.0 and np.all(s1.dmg >= 0)

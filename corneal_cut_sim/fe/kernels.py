@@ -25,14 +25,19 @@ N_CK = 5
 
 @njit(parallel=True, cache=True)
 def element_forces(x, X, v, dt_prev, conn, dndx, wdet, gamma, hg_scale, char_len, rho_e,
-                   alive, params, fe, e_int, e_strain, sig_vm, dt_e, frames):
+                   alive, params, fe, e_int, e_strain, sig_vm, dt_e, frames, fail_stress, eps_f,
+                   dmg, eps0):
     """Internal force of every live element into fe; energies, von Mises stress, stable step.
 
     Updates e_int (ne,) by the trapezoidal work of the element forces over the last step
     (displacement v * dt_prev), e_strain (ne,) to the stored energy W V + hourglass energy,
     sig_vm (ne,) to the largest von Mises Cauchy stress over quadrature points and dt_e (ne,) to
     the element's critical step. frames (ne, nq, 9) holds the principal directions of C of the
-    last evaluation, the eigen-solver's warm start (identity initially). Returns (dt_min, n_inverted, first_inverted, hourglass energy).
+    last evaluation, the eigen-solver's warm start (identity initially). Failure: once the
+    undamaged von Mises stress reaches fail_stress, the onset strain goes to eps0 (ne,) (< 0:
+    no onset yet) and the damage dmg (ne,) grows as (eps_vm - eps0) / eps_f, never decreasing;
+    forces, stored energy and sig_vm are scaled by (1 - dmg). eps_f[e] = 0 gives dmg = 1 at
+    onset. Returns (dt_min, n_inverted, first_inverted, hourglass energy).
     """
     ne = conn.shape[0]
     nq = dndx.shape[1]
@@ -55,6 +60,7 @@ def element_forces(x, X, v, dt_prev, conn, dndx, wdet, gamma, hg_scale, char_len
         svm = 0.0
         gmax = 0.0
         mmax = 0.0
+        emax = 0.0
         lmin = 1.0
         bad = False
         for q in range(nq):
@@ -72,7 +78,7 @@ def element_forces(x, X, v, dt_prev, conn, dndx, wdet, gamma, hg_scale, char_len
                 f20 += x2 * g0
                 f21 += x2 * g1
                 f22 += x2 * g2
-            s00, s11, s22, s01, s02, s12, w, svq, gt, mw, det, lam = hencky_stress(
+            s00, s11, s22, s01, s02, s12, w, svq, gt, mw, det, lam, evq = hencky_stress(
                 f00, f01, f02, f10, f11, f12, f20, f21, f22, params, frames[e, q])
             if det <= 0.0:
                 bad = True
@@ -81,6 +87,7 @@ def element_forces(x, X, v, dt_prev, conn, dndx, wdet, gamma, hg_scale, char_len
             svm = max(svm, svq)
             gmax = max(gmax, gt)
             mmax = max(mmax, mw)
+            emax = max(emax, evq)
             lmin = min(lmin, lam)
             # P = F S, then fe_a = wq * P dN_a/dX
             p00 = (f00 * s00 + f01 * s01 + f02 * s02) * wq
@@ -130,6 +137,20 @@ def element_forces(x, X, v, dt_prev, conn, dndx, wdet, gamma, hg_scale, char_len
                 fe[e, a, 2] += k * (g0 * q02 + g1 * q12 + g2 * q22 + g3 * q32)
             energy += ehg
             e_hg += ehg
+        # failure (Eq. 4), softened over eps_f when a fracture energy is given
+        if eps0[e] < 0.0 and svm >= fail_stress:
+            eps0[e] = emax
+        if eps0[e] >= 0.0:
+            d = 1.0 if eps_f[e] <= 0.0 else min(1.0, (emax - eps0[e]) / eps_f[e])
+            dmg[e] = max(dmg[e], d)
+        keep = 1.0 - dmg[e]
+        if keep < 1.0:
+            for a in range(8):
+                fe[e, a, 0] *= keep
+                fe[e, a, 1] *= keep
+                fe[e, a, 2] *= keep
+            energy *= keep
+            svm *= keep
         work_new = 0.0
         for a in range(8):
             n = conn[e, a]
@@ -198,9 +219,8 @@ def interp(t, ts, vs):
 
 
 @njit(cache=True)
-def delete_failed(x, v, conn, elem_mass, fail_stress, sig_vm, alive, node_nalive, mass, fe,
-                  e_int, en):
-    """Delete live elements whose von Mises stress reaches fail_stress (paper Eq. 4).
+def delete_failed(x, v, conn, elem_mass, dmg, alive, node_nalive, mass, fe, e_int, en):
+    """Delete live elements whose damage reached 1 (paper Eq. 4; see element_forces).
 
     Removes their force and lumped mass; a node left with no live element becomes free (mass 0,
     velocity 0). Their internal energy and the kinetic energy of the removed mass go to
@@ -208,7 +228,7 @@ def delete_failed(x, v, conn, elem_mass, fail_stress, sig_vm, alive, node_nalive
     """
     nd = 0
     for e in range(conn.shape[0]):
-        if alive[e] == 0 or sig_vm[e] < fail_stress:
+        if alive[e] == 0 or dmg[e] < 1.0:
             continue
         alive[e] = 0
         nd += 1

@@ -21,7 +21,10 @@ strain of the principal strains (Eq. 3). Formulation used here (large deformatio
   small-strain shear modulus G0 = a b r / 3 and Poisson's ratio nu,
   K0 = 2 G0 (1 + nu) / (3 (1 - 2 nu)); small-strain Young's modulus E0 = 2 G0 (1 + nu).
 
-Failure (Eq. 4): an element is deleted when its von Mises Cauchy stress reaches A.
+Failure (Eq. 4): an element is deleted when its von Mises Cauchy stress reaches A; with a
+fracture energy G_c > 0 it first softens, its stress scaled by (1 - D), D growing linearly with
+the von Mises strain beyond the onset over eps_f = 2 G_c / (A h) (h the element length), and it is
+deleted at D = 1 (crack band: the energy per unit cut area stays ~G_c as h changes).
 Rate dependence: ``visco_g`` / ``visco_tau_s`` are reserved for a deviatoric Prony term; they must
 be zero until that effect is switched on by the discrepancy workflow.
 """
@@ -47,7 +50,9 @@ class CorneaMaterial:
 
     a_pa: Eq. 1 stress scale a (Pa); b: Eq. 1 exponent b (-); poisson: small-strain Poisson's
     ratio (-); density_kg_m3 (kg/m^3); failure_stress_pa: Eq. 4 von Mises failure stress A (Pa);
-    equivalent_strain: 'paper' (Eq. 3 as printed) or 'von_mises'.
+    equivalent_strain: 'paper' (Eq. 3 as printed) or 'von_mises'. fracture_energy_j_m2: energy
+    per unit cut area released while an element that reached A softens to deletion (crack-band
+    regularisation); 0 deletes at once, as in the paper's Eq. 4.
     """
 
     a_pa: float = 0.22e6
@@ -56,6 +61,7 @@ class CorneaMaterial:
     density_kg_m3: float = 1062.0
     failure_stress_pa: float = math.inf
     equivalent_strain: str = "paper"
+    fracture_energy_j_m2: float = 0.0
     visco_g: float = 0.0
     visco_tau_s: float = 0.0
 
@@ -68,6 +74,10 @@ class CorneaMaterial:
                 raise FEInputError(f"material constant {name} must be positive, got {v!r}")
         if not math.isfinite(self.a_pa) or not math.isfinite(self.b):
             raise FEInputError("material constants a_pa and b must be finite")
+        if not (isinstance(self.fracture_energy_j_m2, (int, float))
+                and math.isfinite(self.fracture_energy_j_m2) and self.fracture_energy_j_m2 >= 0):
+            raise FEInputError("material constant fracture_energy_j_m2 must be finite and >= 0, "
+                               f"got {self.fracture_energy_j_m2!r}")
         if not (isinstance(self.poisson, (int, float)) and -1.0 < self.poisson < 0.5):
             raise FEInputError(f"material poisson must lie in (-1, 0.5), got {self.poisson!r}")
         if self.equivalent_strain not in KAPPA:
@@ -115,10 +125,11 @@ def hencky_stress(f00, f01, f02, f10, f11, f12, f20, f21, f22, p, frame):
     F given row-major (f_iJ), p the parameter vector, frame (9,) the principal directions of C
     (columns, row-major 3x3): read as the warm start of the eigen-solver and overwritten with
     the new ones. Returns
-    (S00, S11, S22, S01, S02, S12, W, sigma_vm, G_tangent, M_wave, detF, lambda_min):
+    (S00, S11, S22, S01, S02, S12, W, sigma_vm, G_tangent, M_wave, detF, lambda_min, eps_vm):
     S in Pa, W strain energy per reference volume (J/m^3), sigma_vm von Mises Cauchy stress (Pa),
     G_tangent the current tangent shear modulus (Pa) for the stable step, lambda_min the
-    smallest principal stretch. M_wave (Pa) is the P-wave modulus for the stable step.
+    smallest principal stretch. M_wave (Pa) is the P-wave modulus for the stable step, eps_vm the
+    von Mises equivalent Hencky strain.
     """
     a, b, r, kb = p[0], p[1], p[2], p[3]
     det = (f00 * (f11 * f22 - f12 * f21) - f01 * (f10 * f22 - f12 * f20)
@@ -130,7 +141,7 @@ def hencky_stress(f00, f01, f02, f10, f11, f12, f20, f21, f22, p, frame):
     c02 = f00 * f02 + f10 * f12 + f20 * f22
     c12 = f01 * f02 + f11 * f12 + f21 * f22
     if det <= 0.0:
-        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, det, 0.0
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, det, 0.0, 0.0
     w0, w1, w2, n00, n10, n20, n01, n11, n21, n02, n12, n22 = eigh3(
         c00, c01, c02, c11, c12, c22, frame[0], frame[3], frame[6], frame[1], frame[4], frame[7],
         frame[2], frame[5], frame[8])
@@ -174,4 +185,4 @@ def hencky_stress(f00, f01, f02, f10, f11, f12, f20, f21, f22, p, frame):
     lam_min = math.sqrt(min(w0, min(w1, w2)))
     # P-wave modulus of the current state for the stable step: K(eps) + 4/3 G_tangent
     m_wave = kcur + 4.0 / 3.0 * g_tan
-    return S00, S11, S22, S01, S02, S12, energy, sig_eq / det, g_tan, m_wave, det, lam_min
+    return S00, S11, S22, S01, S02, S12, energy, sig_eq / det, g_tan, m_wave, det, lam_min, evm

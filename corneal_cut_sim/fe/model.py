@@ -84,6 +84,7 @@ class Model:
     bc_vals: np.ndarray
     bc_t: np.ndarray
     bc_v: np.ndarray
+    eps_f: np.ndarray
     contact_nodes: np.ndarray
     body_ptr: np.ndarray
     plane_p: np.ndarray
@@ -223,10 +224,19 @@ def build_model(mesh, material, loads=None, rule="reduced", hourglass=0.05,
                  node_elem=node_elem, node_local=node_local, facets=np.concatenate(fac),
                  facet_elem=np.concatenate(fel), facet_p=np.concatenate(fp), f_nodal=f_nodal,
                  load_t=load_t, load_v=load_v, bc_dofs=bc_dofs[keep], bc_vals=bc_vals[keep],
-                 bc_t=bc_t, bc_v=bc_v, contact_nodes=contact_nodes, body_ptr=body_ptr,
+                 bc_t=bc_t, bc_v=bc_v, eps_f=_softening_strain(material, volume),
+                 contact_nodes=contact_nodes, body_ptr=body_ptr,
                  plane_p=plane_p, plane_n=plane_n, body_v=body_v, body_ref=body_ref,
                  contact_stiffness=k_pen,
                  friction=float(loads.friction), friction_v_eps=float(loads.friction_v_eps))
+
+
+def _softening_strain(material, volume):
+    """Crack-band softening strain per element, eps_f = 2 G_c / (A h), h = V^(1/3); (ne,)."""
+    A, gc = material.failure_stress_pa, material.fracture_energy_j_m2
+    if gc == 0.0 or not math.isfinite(A):
+        return np.zeros(volume.shape[0])
+    return 2.0 * gc / (A * np.cbrt(volume))
 
 
 def _contact(mesh, loads, material, volume):

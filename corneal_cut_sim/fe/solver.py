@@ -60,6 +60,8 @@ class ExplicitSolver:
         self.dt_e = np.full(ne, np.inf)
         self.frames = np.tile(np.eye(3).ravel(), (ne, m.dndx.shape[1], 1))
         self.body_wrench = np.zeros((m.body_v.shape[0], 6))
+        self.dmg = np.zeros(ne)
+        self.eps0 = np.full(ne, -1.0)
         # rigid-body geometry is state: a pose-driven body is moved by set_body_motion
         self.plane_p, self.plane_n = m.plane_p.copy(), m.plane_n.copy()
         self.body_v, self.body_ref = m.body_v.copy(), m.body_ref.copy()
@@ -84,7 +86,8 @@ class ExplicitSolver:
             self.dt_fixed, self.safety,
             self.x, self.v, self.v_old, self.mass, self.alive, self.node_nalive, self.fe,
             self.f_int, self.f_int_prev, self.dx_prev, self.f_ext, self.react, self.e_int,
-            self.e_strain, self.sig_vm, self.dt_e, self.frames, self.body_wrench, self.en,
+            self.e_strain, self.sig_vm, self.dt_e, self.frames, m.eps_f, self.dmg, self.eps0,
+            self.body_wrench, self.en,
             self.clock, float(t_end), int(max_steps),
             float(hold_time))
         if status == K.INVERTED:
@@ -142,7 +145,8 @@ class ExplicitSolver:
         dt, *_ = element_forces(self.x, self.X, self.v, 0.0, m.mesh.elems, m.dndx, m.wdet, m.gamma,
                                 m.hg_scale, m.char_len, m.rho_e, self.alive, m.params, fe, e_int,
                                 self.e_strain.copy(), self.sig_vm.copy(), self.dt_e,
-                                self.frames.copy())
+                                self.frames.copy(), np.inf, m.eps_f, self.dmg.copy(),
+                                self.eps0.copy())
         return float(dt)
 
     def energies(self):

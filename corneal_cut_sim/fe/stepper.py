@@ -99,7 +99,7 @@ def advance(X, conn, dndx, wdet, gamma, hg_scale, char_len, rho_e, elem_mass, no
             bc_dofs, bc_vals, bc_t, bc_v, contact_nodes, body_ptr, plane_p, plane_n, body_v,
             body_ref, k_pen, mu, v_eps, params, fail_stress, damping, adaptive_dr, dt_max, dt_fixed, safety,
             x, v, v_old, mass, alive, node_nalive, fe, f_int, f_int_prev, dx_prev, f_ext, react,
-            e_int, e_strain, sig_vm, dt_e, frames, body_wrench, en, clock,
+            e_int, e_strain, sig_vm, dt_e, frames, eps_f, dmg, eps0, body_wrench, en, clock,
             t_end, max_steps, hold_time):
     """Advance the state to time t_end (s) or max_steps steps.
 
@@ -117,11 +117,10 @@ def advance(X, conn, dndx, wdet, gamma, hg_scale, char_len, rho_e, elem_mass, no
         dt_prev = clock[CK_DT]
         dt_crit, n_inv, first_inv, e_hg = element_forces(
             x, X, v, dt_prev, conn, dndx, wdet, gamma, hg_scale, char_len, rho_e, alive, params,
-            fe, e_int, e_strain, sig_vm, dt_e, frames)
+            fe, e_int, e_strain, sig_vm, dt_e, frames, fail_stress, eps_f, dmg, eps0)
         if n_inv > 0:
             return INVERTED, first_inv
-        delete_failed(x, v, conn, elem_mass, fail_stress, sig_vm, alive, node_nalive, mass, fe,
-                      e_int, en)
+        delete_failed(x, v, conn, elem_mass, dmg, alive, node_nalive, mass, fe, e_int, en)
         t = clock[CK_T]
         lam = interp(min(t, hold_time), load_t, load_v)
         w_ext_old = _dot(f_ext, dx_prev)
