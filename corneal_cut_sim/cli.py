@@ -65,6 +65,16 @@ def cmd_simulate(args):
     write_csv(args.out, rows)
     print(f"wrote {args.out}: {len(rows)} samples, peak axial force {rows[:, 8].max():.4f} N, "
           f"{int(rows[-1, 9])} elements deleted")
+    if args.plot:
+        from corneal_cut_sim.figures import plot_run
+        try:
+            plot_run(rows, args.plot, title=f"keratome insertion at {args.velocity_mm_s:g} mm/s, "
+                                            f"IOP {args.iop_mmhg:g} mmHg ({args.mesh} mesh)",
+                     reference={"full_width_at_m": 1.6e-3})
+        except OSError as exc:  # the CSV is already written
+            print(f"error: cannot write the plot {args.plot}: {exc}", file=sys.stderr)
+            return 2
+        print(f"wrote {args.plot}")
     return 0
 
 
@@ -87,6 +97,7 @@ def build_parser():
     sm.add_argument("--mesh", default="realtime", help="mesh preset: realtime or paper")
     sm.add_argument("--config", default=None, help="scenario YAML (SI units)")
     sm.add_argument("--out", required=True, help="CSV path")
+    sm.add_argument("--plot", default=None, help="PNG path: force against insertion and time")
     sm.set_defaults(func=cmd_simulate)
     return p
 

@@ -18,10 +18,30 @@ def tiny_runs(tmp_path_factory):
     outs = []
     for k in range(2):
         out = d / f"run{k}.csv"
+        plot = ["--plot", str(d / "run0.png")] if k == 0 else []
         assert main(["simulate", "--velocity-mm-s", "2", "--iop-mmhg", "15", "--config", str(cfg),
-                     "--out", str(out)]) == 0
+                     "--out", str(out), *plot]) == 0
         outs.append(out)
     return outs
+
+
+def test_plot_written_and_not_trivial(tiny_runs):
+    import matplotlib.image as mpimg
+    png = tiny_runs[0].with_suffix(".png")
+    assert png.stat().st_size > 20_000
+    img = mpimg.imread(png)
+    assert img.shape[0] > 300 and img.shape[1] > 800
+    assert len(np.unique(img[..., :3].reshape(-1, 3), axis=0)) > 10  # more than one colour
+
+
+def test_unwritable_plot_keeps_the_csv(tmp_path, capsys):
+    cfg = tmp_path / "tiny.yaml"
+    cfg.write_text(TINY.replace("0.4e-3", "0.1e-3"))
+    out = tmp_path / "run.csv"
+    code = main(["simulate", "--velocity-mm-s", "2", "--iop-mmhg", "15", "--config", str(cfg),
+                 "--out", str(out), "--plot", str(tmp_path / "missing" / "run.png")])
+    assert code == 2 and "cannot write the plot" in capsys.readouterr().err
+    assert out.read_text().startswith(CSV_HEADER)
 
 
 def test_csv_contract(tiny_runs):
