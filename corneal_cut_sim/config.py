@@ -70,8 +70,10 @@ def load_insertion_config(path=None, **overrides):
         raise FEInputError(f"scenario config {path} must be a mapping of key: value")
     nested = {"material": CorneaMaterial, "geometry": EyeGeometry, "keratome": Keratome}
     kwargs = {}
+    from corneal_cut_sim.scenario.insertion import PROVISIONAL_FAILURE_STRESS_PA
     material_data = dict(_read_yaml(config_dir() / "cornea_material.yaml", "material config"))
-    material_data.setdefault("failure_stress_pa", 1.0e6)
+    if not math.isfinite(float(material_data.get("failure_stress_pa", math.inf))):
+        material_data["failure_stress_pa"] = PROVISIONAL_FAILURE_STRESS_PA  # cutting needs an A
     if "material" in data:
         material_data.update(data.pop("material") or {})
     for key, cls in nested.items():

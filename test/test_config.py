@@ -36,3 +36,11 @@ def test_demo_cli_reads_the_material_and_rejects_a_bad_one(tmp_path, capsys):
     bad.write_text("poisson: 0.7\n")
     assert main(["demo", "--material", str(bad)]) == 2
     assert "poisson" in capsys.readouterr().err
+
+
+def test_scenario_config_gets_a_finite_failure_stress():
+    from corneal_cut_sim.config import load_insertion_config
+    from corneal_cut_sim.scenario.insertion import PROVISIONAL_FAILURE_STRESS_PA
+    cfg = load_insertion_config()
+    assert cfg.material.failure_stress_pa == PROVISIONAL_FAILURE_STRESS_PA
+    assert cfg.material.a_pa == 0.22e6

@@ -20,6 +20,9 @@ from corneal_cut_sim.fe.solver import ExplicitSolver
 from corneal_cut_sim.scenario.eye_mesh import EyeGeometry, eye_mesh
 from corneal_cut_sim.scenario.keratome import Keratome
 
+#: Eq. 4 failure stress used until `calibrate` fits it on the paper's 2 mm/s values: provisional
+PROVISIONAL_FAILURE_STRESS_PA = 1.0e6
+
 CSV_HEADER = ("time_s,insertion_m,force_x_n,force_y_n,force_z_n,torque_x_nm,torque_y_nm,"
               "torque_z_nm,axial_force_n,deleted_elements,kinetic_energy_j,internal_energy_j")
 
@@ -34,7 +37,8 @@ class InsertionConfig:
     half: bool = False
     geometry: EyeGeometry = field(default_factory=EyeGeometry)
     keratome: Keratome = field(default_factory=Keratome)
-    material: CorneaMaterial = field(default_factory=lambda: CorneaMaterial(failure_stress_pa=1.0e6))
+    material: CorneaMaterial = field(
+        default_factory=lambda: CorneaMaterial(failure_stress_pa=PROVISIONAL_FAILURE_STRESS_PA))
     entry_x_m: float = -3e-3
     angle_deg: float = 25.0
     approach_m: float = 0.2e-3
