@@ -77,19 +77,21 @@ class ExplicitSolver:
             raise FEInputError(f"t_end must be finite unless max_steps bounds the run, got {t_end!r}")
         m = self.model
         status, info = advance(
+            # model (read-only)
             self.X, m.mesh.elems, m.dndx, m.wdet, m.gamma, m.hg_scale, m.char_len, m.rho_e,
             m.elem_mass, m.node_ptr, m.node_elem, m.node_local, m.facets, m.facet_elem,
             m.facet_p, m.f_nodal, m.load_t, m.load_v, m.bc_dofs, m.bc_vals, m.bc_t, m.bc_v,
             m.contact_nodes, m.body_ptr, self.plane_p, self.plane_n, self.body_v, self.body_ref,
-            m.contact_stiffness, m.friction,
-            m.friction_v_eps, m.params, m.material.failure_stress_pa, self.damping, self.adaptive_dr, self.dt_max,
+            m.contact_stiffness, m.friction, m.friction_v_eps, m.params,
+            m.material.failure_stress_pa, self.damping, self.adaptive_dr, self.dt_max,
             self.dt_fixed, self.safety,
+            # state (updated in place)
             self.x, self.v, self.v_old, self.mass, self.alive, self.node_nalive, self.fe,
             self.f_int, self.f_int_prev, self.dx_prev, self.f_ext, self.react, self.e_int,
             self.e_strain, self.sig_vm, self.dt_e, self.frames, m.eps_f, self.dmg, self.eps0,
-            self.body_wrench, self.en,
-            self.clock, float(t_end), int(max_steps),
-            float(hold_time))
+            self.body_wrench, self.en, self.clock,
+            # control
+            float(t_end), int(max_steps), float(hold_time))
         if status == K.INVERTED:
             raise InstabilityError(f"element {info} inverted (det F <= 0) at t={self.time:.6g} s")
         if status == K.DT_ABOVE_STABLE:
