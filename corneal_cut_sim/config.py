@@ -98,26 +98,5 @@ def load_material(path=None):
     Unknown keys, values of the wrong type and invalid constants raise FEInputError naming the key.
     """
     path = Path(path) if path is not None else config_dir() / "cornea_material.yaml"
-    try:
-        data = yaml.safe_load(path.read_text()) or {}
-    except (OSError, yaml.YAMLError) as exc:
-        raise FEInputError(f"cannot read material config {path}: {exc}") from exc
-    if not isinstance(data, dict):
-        raise FEInputError(f"material config {path} must be a mapping of key: value")
-    known = {f.name: f for f in fields(CorneaMaterial)}
-    unknown = sorted(set(data) - set(known))
-    if unknown:
-        raise FEInputError(f"unknown key(s) {unknown} in {path}; known: {sorted(known)}")
-    values = {}
-    for key, value in data.items():
-        if key == "equivalent_strain":
-            if not isinstance(value, str):
-                raise FEInputError(f"{key} in {path} must be a string, got {value!r}")
-        elif isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise FEInputError(f"{key} in {path} must be a number in SI units, got {value!r}")
-        else:
-            value = float(value)
-            if math.isnan(value):
-                raise FEInputError(f"{key} in {path} is NaN")
-        values[key] = value
-    return CorneaMaterial(**values)
+    data = _read_yaml(path, "material config")
+    return CorneaMaterial(**_checked_values(CorneaMaterial, data, f"material config {path}"))
