@@ -5,9 +5,11 @@ Modules, one job each:
     mesh       HexMesh container, structured generators, facet extraction, quality checks
     material   exponential corneal material (paper Eq. 1-3) on the Hencky strain
     eig3       symmetric 3x3 eigen-decomposition (scalar Jacobi, allocation-free)
-    kernels    element force, CSR gather, follower pressure, central-difference step
-    model      Model (flat arrays) and State, built from a mesh + material + loads
-    solver     ExplicitSolver: stable step, mass scaling, dynamic relaxation, energies
+    kernels    element force + hourglass + damage, CSR gather, follower pressure, rigid-body
+               contact with friction, element deletion
+    stepper    the central-difference time loop (one numba call advances to t_end)
+    model      Model (flat read-only arrays), Loads and RigidBody, built once
+    solver     ExplicitSolver: state arrays, stable step, dynamic relaxation, energies, errors
     reference  slow NumPy reference of the internal force, to check the kernels
 """
 from corneal_cut_sim.fe.errors import FEInputError, InstabilityError  # noqa: F401
