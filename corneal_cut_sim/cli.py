@@ -54,9 +54,7 @@ def cmd_simulate(args):
         cfg = load_insertion_config(args.config, velocity_m_s=mm_s_to_m_s(args.velocity_mm_s),
                                     iop_pa=mmhg_to_pa(args.iop_mmhg), mesh=args.mesh)
         run = Insertion(cfg)
-        n = int(round((cfg.approach_m + cfg.travel_m) / cfg.velocity_m_s * cfg.sample_rate_hz)
-                + round(cfg.hold_s * cfg.sample_rate_hz)) + 1
-        bar = _progress(n, "insertion")
+        bar = _progress(sum(run.sample_counts()) + 1, "insertion")
         rows = run.run(progress=bar.update)
         bar.close()
     except (FEInputError, InstabilityError) as exc:

@@ -69,9 +69,7 @@ def reference_gradients(coords, rule):
     """
     if rule == "reduced":
         g, w, d = reference_gradients(coords, "full")
-        vol = w.sum(axis=1)
-        mean = np.einsum("eq,eqai->eai", w, g) / vol[:, None, None]
-        return mean[:, None], vol[:, None], d.min(axis=1, keepdims=True)
+        return mean_gradient(g, w)[:, None], w.sum(axis=1)[:, None], d.min(axis=1, keepdims=True)
     pts, wts = quadrature(rule)
     ne = coords.shape[0]
     dndx = np.empty((ne, len(wts), 8, 3))
@@ -87,6 +85,13 @@ def reference_gradients(coords, rule):
         inv = np.linalg.inv(jac * safe + (1.0 - safe) * np.eye(3))
         dndx[:, q] = np.einsum("aj,eji->eai", dn, inv)
     return dndx, wdet, detj
+
+
+def mean_gradient(dndx_full, wdet_full):
+    """Volume-averaged gradient (1/V) int dN/dX dV, (ne, 8, 3), from the 2x2x2 gradients
+    (ne, 8, 8, 3) and weights (ne, 8) of :func:`reference_gradients`."""
+    vol = wdet_full.sum(axis=1)
+    return np.einsum("eq,eqai->eai", wdet_full, dndx_full) / vol[:, None, None]
 
 
 def hourglass_vectors(coords, dndx_centre):

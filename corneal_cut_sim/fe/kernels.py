@@ -219,7 +219,7 @@ def interp(t, ts, vs):
 
 
 @njit(cache=True)
-def delete_failed(x, v, conn, elem_mass, dmg, alive, node_nalive, mass, fe, e_int, en):
+def delete_failed(v, conn, elem_mass, dmg, alive, node_nalive, mass, fe, e_int, en):
     """Delete live elements whose damage reached 1 (paper Eq. 4; see element_forces).
 
     Removes their force and lumped mass; a node left with no live element becomes free (mass 0,

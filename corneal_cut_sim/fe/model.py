@@ -5,7 +5,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from corneal_cut_sim.fe.errors import FEInputError
-from corneal_cut_sim.fe.hex8 import hourglass_vectors, lumped_mass_weights, reference_gradients
+from corneal_cut_sim.fe.hex8 import (hourglass_vectors, lumped_mass_weights, mean_gradient,
+                                     reference_gradients)
 from corneal_cut_sim.fe.material import CorneaMaterial
 from corneal_cut_sim.fe.mesh import HexMesh, check_mesh
 
@@ -127,14 +128,13 @@ def _dofs(mesh, set_name, dofs):
     return (nodes[:, None] * 3 + np.array(comp)[None, :]).ravel()
 
 
-def characteristic_length(coords):
-    """Stable-step length (ne,) m: L = 1 / sqrt(2 B:B), B the mean gradient (Flanagan-Belytschko).
-
-    The element's highest frequency is bounded by omega^2 <= 8 (M / rho) B:B, so dt = 2 / omega
-    = L / c with c the P-wave speed. For a cube of side h, L = h / sqrt(3).
+def characteristic_length(mean_grad):
+    """Stable-step length (ne,) m: L = 1 / sqrt(2 B:B), B the mean gradient (ne, 8, 3)
+    (Flanagan-Belytschko). The element's highest frequency is bounded by
+    omega^2 <= 8 (M / rho) B:B, so dt = 2 / omega = L / c with c the P-wave speed. For a cube of
+    side h, L = h / sqrt(3).
     """
-    g, _, _ = reference_gradients(coords, "reduced")
-    return 1.0 / np.sqrt(2.0 * np.einsum("eai,eai->e", g[:, 0], g[:, 0]))
+    return 1.0 / np.sqrt(2.0 * np.einsum("eai,eai->e", mean_grad, mean_grad))
 
 
 def build_model(mesh, material, loads=None, rule="reduced", hourglass=0.05,
@@ -158,15 +158,20 @@ def build_model(mesh, material, loads=None, rule="reduced", hourglass=0.05,
     elems = np.ascontiguousarray(mesh.elems, dtype=np.int64)
     ne, nn = elems.shape[0], nodes.shape[0]
     coords = nodes[elems]
-    dndx, wdet, _ = reference_gradients(coords, rule)
-    volume = wdet.sum(axis=1)
-    _, _, detj = reference_gradients(coords, "full")
+    g_full, w_full, detj = reference_gradients(coords, "full")  # computed once, reused below
     if np.any(detj <= 0):
         raise FEInputError(f"inverted element(s) at Gauss points: {np.flatnonzero((detj <= 0).any(1))[:10].tolist()}")
-    dndx_c, _, _ = reference_gradients(coords, "reduced")
-    gamma = hourglass_vectors(coords, dndx_c[:, 0]) if rule == "reduced" else np.zeros((ne, 4, 8))
-    hg_scale = hourglass * volume * np.einsum("eai,eai->e", dndx_c[:, 0], dndx_c[:, 0])
-    char_len = characteristic_length(coords)
+    g_mean = mean_gradient(g_full, w_full)
+    volume = w_full.sum(axis=1)
+    if rule == "reduced":
+        dndx, wdet = g_mean[:, None], volume[:, None]
+    elif rule == "full":
+        dndx, wdet = g_full, w_full
+    else:
+        raise FEInputError(f"unknown integration rule {rule!r}: use 'reduced' or 'full'")
+    gamma = hourglass_vectors(coords, g_mean) if rule == "reduced" else np.zeros((ne, 4, 8))
+    hg_scale = hourglass * volume * np.einsum("eai,eai->e", g_mean, g_mean)
+    char_len = characteristic_length(g_mean)
     rho = material.density_kg_m3 * mass_scale_factor
     modulus = material.bulk_modulus + 4.0 / 3.0 * material.shear_modulus0
     rho_e = np.full(ne, rho)

@@ -141,10 +141,9 @@ class ExplicitSolver:
 
     def critical_dt(self):
         """Critical step (s) of the current state (evaluates the element kernel without moving)."""
-        from corneal_cut_sim.fe.kernels import element_forces
         m = self.model
         fe, e_int = self.fe.copy(), self.e_int.copy()
-        dt, *_ = element_forces(self.x, self.X, self.v, 0.0, m.mesh.elems, m.dndx, m.wdet, m.gamma,
+        dt, *_ = K.element_forces(self.x, self.X, self.v, 0.0, m.mesh.elems, m.dndx, m.wdet, m.gamma,
                                 m.hg_scale, m.char_len, m.rho_e, self.alive, m.params, fe, e_int,
                                 self.e_strain.copy(), self.sig_vm.copy(), self.dt_e,
                                 self.frames.copy(), np.inf, m.eps_f, self.dmg.copy(),

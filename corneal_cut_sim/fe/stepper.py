@@ -10,10 +10,11 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from corneal_cut_sim.fe.kernels import (CK_ALPHA, add_rigid_contact, CK_DT, CK_DTCRIT, CK_STEPS, CK_T, DT_ABOVE_STABLE,
-                                        EN_DAMP, EN_EXT, EN_HG, EN_KIN,
-                                        INVERTED, MAX_STEPS, NONFINITE, OK, add_follower_pressure,
-                                        delete_failed, element_forces, gather_nodal, interp)
+from corneal_cut_sim.fe.kernels import (CK_ALPHA, CK_DT, CK_DTCRIT, CK_STEPS, CK_T,
+                                        DT_ABOVE_STABLE, EN_DAMP, EN_EXT, EN_HG, EN_KIN, INVERTED,
+                                        MAX_STEPS, NONFINITE, OK, add_follower_pressure,
+                                        add_rigid_contact, delete_failed, element_forces,
+                                        gather_nodal, interp)
 
 
 @njit(parallel=True, cache=True)
@@ -120,7 +121,7 @@ def advance(X, conn, dndx, wdet, gamma, hg_scale, char_len, rho_e, elem_mass, no
             fe, e_int, e_strain, sig_vm, dt_e, frames, fail_stress, eps_f, dmg, eps0)
         if n_inv > 0:
             return INVERTED, first_inv
-        delete_failed(x, v, conn, elem_mass, dmg, alive, node_nalive, mass, fe, e_int, en)
+        delete_failed(v, conn, elem_mass, dmg, alive, node_nalive, mass, fe, e_int, en)
         t = clock[CK_T]
         lam = interp(min(t, hold_time), load_t, load_v)
         w_ext_old = _dot(f_ext, dx_prev)

@@ -104,6 +104,12 @@ class Insertion:
             w = w * np.array([2.0, 0.0, 2.0, 0.0, 2.0, 0.0])
         return w
 
+    def sample_counts(self):
+        """(samples while the blade moves, samples of the hold); run() records one more at t = 0."""
+        cfg = self.cfg
+        t_move = (cfg.approach_m + cfg.travel_m) / cfg.velocity_m_s
+        return int(round(t_move * cfg.sample_rate_hz)), int(round(cfg.hold_s * cfg.sample_rate_hz))
+
     def pressurise(self):
         """Apply the IOP and relax to equilibrium; returns the DR steps taken."""
         return self.solver.solve_static(1e-3, tol=1e-4)
@@ -116,8 +122,7 @@ class Insertion:
         pts, nrm = cfg.keratome.world_planes(self.tip0, self.rotation)
         s.set_body_motion(0, pts, nrm, self.tip0, cfg.velocity_m_s * self.axis)
         t_move = (cfg.approach_m + cfg.travel_m) / cfg.velocity_m_s
-        n_move = int(round(t_move * cfg.sample_rate_hz))
-        n_hold = int(round(cfg.hold_s * cfg.sample_rate_hz))
+        n_move, n_hold = self.sample_counts()
         dt = 1.0 / cfg.sample_rate_hz
         rows = np.zeros((n_move + n_hold + 1, 12))
         for k in range(n_move + n_hold + 1):
