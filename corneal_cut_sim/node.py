@@ -80,6 +80,9 @@ PARAMETERS = {
     "material.cutting_stress_pa": (0.0, "edge strength sigma_c (Pa), Eq. 4 on the blade-edge "
                                         "traction; 0 = the library's (config/calibration.yaml)",
                                    (0.0, 1e10), True),
+    "material.cutting_release_spacings": (4.0, "release of the edge traction after its peak, "
+                                                "in embedded-point spacings (-)",
+                                          (0.1, 100.0), True),
     "material.poisson": (0.49, "small-strain Poisson's ratio (-)", (0.0, 0.4999), True),
     "material.fracture_energy_j_m2": (0.0, "crack-band fracture energy (J/m^2); 0 = instant "
                                            "Eq. 4 deletion", (0.0, 1e4), True),
@@ -153,6 +156,7 @@ def session_config(params):
                            or base.material.failure_stress_pa),
         cutting_stress_pa=(params["material.cutting_stress_pa"]
                            or base.material.cutting_stress_pa),
+        cutting_release_spacings=params["material.cutting_release_spacings"],
         poisson=params["material.poisson"],
         fracture_energy_j_m2=params["material.fracture_energy_j_m2"])
     # poses may leave the symmetry plane: always the whole eye

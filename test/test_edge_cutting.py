@@ -13,7 +13,7 @@ ROT = np.column_stack([(0.0, 0.0, -1.0), (1.0, 0.0, 0.0), (0.0, -1.0, 0.0)])
 V = 2e-3  # m/s
 
 
-def _block(failure_stress=1e6, points=3, t_end=0.3, every=0.005):
+def _block(failure_stress=1e6, points=3, t_end=0.3, every=0.005, release=1.0):
     mesh = box_mesh(10, 3, 4, (5e-3, 1.5e-3, 1e-3), origin=(-2.5e-3, -0.75e-3, -1e-3))
     mesh.elem_sets = {"band": np.arange(mesh.n_elems)}
     mesh.node_sets["none"] = np.zeros(0, np.int64)
@@ -24,8 +24,8 @@ def _block(failure_stress=1e6, points=3, t_end=0.3, every=0.005):
                   contact_points_per_edge=points,
                   bodies=[RigidBody(list(zip(pts, nrm)), (0.0, 0.0, -V), tip0,
                                     cutting_planes=k.cutting_planes)])
-    model = build_model(mesh, CorneaMaterial(failure_stress_pa=failure_stress), loads,
-                        mass_scale_factor=1e4)
+    mat = CorneaMaterial(failure_stress_pa=failure_stress, cutting_release_spacings=release)
+    model = build_model(mesh, mat, loads, mass_scale_factor=1e4)
     s = ExplicitSolver(model, damping=1e3)
     forces = []
     for t in np.arange(every, t_end + 1e-9, every):
@@ -62,6 +62,19 @@ def test_blade_cuts_points_in_its_path_with_a_continuous_force():
     # element damage is the fraction of its points that were cut
     per = np.bincount(m.cpt_elem[cut], minlength=m.mesh.n_elems) / 27.0
     np.testing.assert_allclose(s.dmg, np.where(s.alive == 1, per, 1.0), atol=1e-12)
+
+
+def test_release_length_is_in_point_spacings():
+    """The edge traction falls to zero over cutting_release_spacings point spacings: the model's
+    release lengths, and a longer release cuts fewer points over the same travel."""
+    s1, m1, _ = _block(t_end=0.3)
+    s4, m4, _ = _block(t_end=0.3, release=4.0)
+    spacing = np.cbrt(m1.volume[m1.cpt_elem]) / 3
+    np.testing.assert_allclose(m1.cpt_release, spacing)
+    np.testing.assert_allclose(m4.cpt_release, 4.0 * spacing)
+    np.testing.assert_allclose(m4.cpt_cap, m1.cpt_cap)  # same strength
+    assert s4.cpt_cut.sum() < s1.cpt_cut.sum()
+    assert s4.cpt_gmax.max() > m4.cpt_cap.max() / m4.cpt_k  # engaged past the peak
 
 
 def test_without_failure_stress_nothing_is_cut():

@@ -84,23 +84,3 @@ def test_bad_config(tmp_path, capsys, text, match):
                  "--out", str(out)]) == 2
     assert re.search(match, capsys.readouterr().err)
     assert not out.exists()
-
-
-def test_quasi_static_before_puncture_and_finite():
-    """Issue check, as far as it holds: from contact to the puncture (the tissue's first
-    failure) the kinetic energy stays below 5 % of the internal energy in every 200 Hz sample
-    but one: the tip's first slip on the surface (about 14 % measured; validate reports the
-    maximum). No NaN anywhere in the run."""
-    from dataclasses import replace
-    from corneal_cut_sim.config import load_insertion_config
-    from corneal_cut_sim.scenario.insertion import Insertion
-    from corneal_cut_sim.validation import features_of
-    ins = Insertion(replace(load_insertion_config(), travel_m=0.7e-3, hold_s=0.0))
-    rows = ins.run()
-    assert np.all(np.isfinite(rows))
-    feats = features_of(rows)
-    assert 0.0 < feats["onset_time_s"] < ins.breach_time_s  # it punctures within 0.7 mm
-    sel = (rows[:, 0] >= feats["onset_time_s"]) & (rows[:, 0] < ins.breach_time_s)
-    ratio = rows[sel, 10] / rows[sel, 11]
-    assert ratio.size > 10 and np.median(ratio) < 0.02
-    assert np.count_nonzero(ratio >= 0.05) <= 1

@@ -89,10 +89,11 @@ def test_calibration_file_round_trip(tmp_path):
 
 
 def test_validate_cli_on_a_short_grid(tmp_path, capsys):
-    """The command end to end on two short runs (0.4 mm of travel): files, table, figures."""
+    """The command end to end on two short runs (0.6 mm of travel, past the puncture): files,
+    table, figures."""
     from corneal_cut_sim.cli import main
     cfg = tmp_path / "short.yaml"
-    cfg.write_text("travel_m: 0.4e-3\nhold_s: 0.02\n")
+    cfg.write_text("travel_m: 0.6e-3\nhold_s: 0.02\n")
     out = tmp_path / "val"
     assert main(["validate", "--config", str(cfg), "--velocities-mm-s", "2",
                  "--iops-mmhg", "15,18", "--out", str(out)]) == 0

@@ -345,7 +345,7 @@ def add_rigid_contact(x, v, mass, t, nodes, body_ptr, plane_p, plane_n, body_v, 
 
 @njit(cache=True)
 def add_embedded_contact(x, v, mass, t, conn, alive, dmg, sig_vm, cpt_elem, cpt_n, cpt_cap,
-                         cpt_len, k_pt, node_k, n_per_elem, fail_stress, body_ptr, plane_p,
+                         cpt_release, k_pt, node_k, n_per_elem, fail_stress, body_ptr, plane_p,
                          plane_n, plane_cuts, body_v, body_ref, mu, v_eps, cpt_cut, cpt_gmax,
                          elem_ncut, clock, f_ext, body_wrench):
     """Penalty contact of material points embedded in elements with the rigid convex bodies,
@@ -356,9 +356,10 @@ def add_embedded_contact(x, v, mass, t, conn, alive, dmg, sig_vm, cpt_elem, cpt_
     N/m) is spread to the element's nodes by the same N_a. Cutting: once the tissue is breached
     (clock[CK_BREACHED] = 1, set the first time an element carrying points reaches the von Mises
     stress fail_stress Pa), a point pushed by a cutting plane (plane_cuts[j] = 1) follows a
-    triangular cohesive law in its penetration g: k_pt g up to cpt_cap[p] = A s_p^2 N (the
-    failure stress on the point's tributary area, s_p = cpt_len[p] m its spacing), then down to
-    zero over a further s_p, unloading along the secant (cpt_gmax (np,) holds the largest g);
+    triangular cohesive law in its penetration g: k_pt g up to cpt_cap[p] = sigma_c s_p^2 N
+    (the edge strength on the point's tributary area, s_p its spacing), then down to zero over
+    a further cpt_release[p] m (a few spacings: the release length), unloading along the secant
+    (cpt_gmax (np,) holds the largest g);
     once engaged a point stays on its cutting plane (the blade's faces cannot push it aside).
     At zero it is cut: it carries nothing more and its element's damage becomes
     elem_ncut / n_per_elem (stiffness removed in proportion, deleted when all are cut).
@@ -398,11 +399,11 @@ def add_embedded_contact(x, v, mass, t, conn, alive, dmg, sig_vm, cpt_elem, cpt_
             fn = -k_pt * g_best
             if breached and plane_cuts[j_best] != 0:
                 # triangular cohesive law: k_pt g up to the cap at d_c, then down to zero over
-                # one point spacing s_p; unloading along the secant; cut at d_c + s_p
+                # the release length; unloading along the secant; cut at d_c + release
                 pen = -g_best
                 cap = cpt_cap[p]
                 d_c = cap / k_pt
-                d_u = d_c + cpt_len[p]
+                d_u = d_c + cpt_release[p]
                 gm = max(cpt_gmax[p], pen)
                 cpt_gmax[p] = gm
                 if gm >= d_u:

@@ -54,7 +54,11 @@ class CorneaMaterial:
     per unit cut area released while an element that reached A softens to deletion (crack-band
     regularisation); 0 deletes at once, as in the paper's Eq. 4. cutting_stress_pa: the
     strength of the tissue against the blade's edges (Pa; Eq. 4 on the edge traction of embedded
-    contact points, see fe.model.Loads); 0 = the same as A.
+    contact points, see fe.model.Loads); 0 = the same as A. cutting_release_spacings: the
+    distance over which a point's edge traction falls from sigma_c to zero once it is cut, in
+    point spacings (a regularisation: the work per unit volume swept by the edge, ~ sigma_c x
+    this / 2, does not depend on the spacing; a longer release makes the cut front advance
+    smoothly instead of in stick-slip bursts).
     """
 
     a_pa: float = 0.22e6
@@ -65,6 +69,7 @@ class CorneaMaterial:
     equivalent_strain: str = "paper"
     fracture_energy_j_m2: float = 0.0
     cutting_stress_pa: float = 0.0
+    cutting_release_spacings: float = 4.0
     visco_g: float = 0.0
     visco_tau_s: float = 0.0
 
@@ -84,6 +89,10 @@ class CorneaMaterial:
         c = self.cutting_stress_pa
         if not (isinstance(c, (int, float)) and not math.isnan(c) and c >= 0):
             raise FEInputError(f"material constant cutting_stress_pa must be >= 0, got {c!r}")
+        r = self.cutting_release_spacings
+        if not (isinstance(r, (int, float)) and math.isfinite(r) and r > 0):
+            raise FEInputError("material constant cutting_release_spacings must be a positive "
+                               f"number, got {r!r}")
         if not (isinstance(self.poisson, (int, float)) and -1.0 < self.poisson < 0.5):
             raise FEInputError(f"material poisson must lie in (-1, 0.5), got {self.poisson!r}")
         if self.equivalent_strain not in KAPPA:

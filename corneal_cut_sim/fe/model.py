@@ -48,7 +48,8 @@ class Loads:
     there). With such points Eq. 4 acts on them instead of deleting elements: once an element
     carrying points reaches A (the tissue is breached), a point pushed by a cutting plane is cut
     when its force reaches sigma_c (V_e^(1/3) / m)^2, sigma_c the material's edge strength, and
-    elements lose stiffness in proportion to their cut points (kernels.add_embedded_contact).
+    released over the material's cutting_release_spacings point spacings; elements lose
+    stiffness in proportion to their cut points (kernels.add_embedded_contact).
     """
 
     pressures: list = field(default_factory=list)
@@ -109,7 +110,7 @@ class Model:
     cpt_elem: np.ndarray = None
     cpt_n: np.ndarray = None
     cpt_cap: np.ndarray = None
-    cpt_len: np.ndarray = None
+    cpt_release: np.ndarray = None
     cpt_k: float = 0.0
     cpt_node_k: np.ndarray = None
     cpt_per_elem: int = 1
@@ -239,9 +240,10 @@ def build_model(mesh, material, loads=None, rule="reduced", hourglass=0.05,
     bc_dofs, bc_vals = np.concatenate(dofs), np.concatenate(vals)
     contact_nodes, body_ptr, plane_p, plane_n, plane_cuts, body_v, body_ref, k_pen = _contact(
         mesh, loads, material, volume)
-    cpt_elem, cpt_n, cpt_len, cpt_k, cpt_node_k = _embedded_points(mesh, loads, contact_nodes,
+    cpt_elem, cpt_n, spacing, cpt_k, cpt_node_k = _embedded_points(mesh, loads, contact_nodes,
                                                                    k_pen, volume)
-    cpt_cap = material.edge_strength_pa * cpt_len ** 2
+    cpt_cap = material.edge_strength_pa * spacing ** 2
+    cpt_release = material.cutting_release_spacings * spacing  # the cohesive law's release (m)
     # a dof named twice keeps its last definition
     _, last = np.unique(bc_dofs[::-1], return_index=True)
     keep = np.sort(bc_dofs.size - 1 - last)
@@ -255,7 +257,7 @@ def build_model(mesh, material, loads=None, rule="reduced", hourglass=0.05,
                  contact_nodes=contact_nodes, body_ptr=body_ptr,
                  plane_p=plane_p, plane_n=plane_n, body_v=body_v, body_ref=body_ref,
                  contact_stiffness=k_pen, cpt_elem=cpt_elem, cpt_n=cpt_n, cpt_cap=cpt_cap,
-                 cpt_len=cpt_len, cpt_k=cpt_k, cpt_node_k=cpt_node_k,
+                 cpt_release=cpt_release, cpt_k=cpt_k, cpt_node_k=cpt_node_k,
                  cpt_per_elem=int(loads.contact_points_per_edge) ** 3,
                  plane_cuts=plane_cuts,
                  friction=float(loads.friction), friction_v_eps=float(loads.friction_v_eps))

@@ -60,6 +60,7 @@ class ExplicitSolver:
         self.dt_e = np.full(ne, np.inf)
         self.frames = np.tile(np.eye(3).ravel(), (ne, m.dndx.shape[1], 1))
         self.body_wrench = np.zeros((m.body_v.shape[0], 6))
+        self.body_impulse = np.zeros((m.body_v.shape[0], 6))  # time integral of body_wrench
         self.dmg = np.zeros(ne)
         self.eps0 = np.full(ne, -1.0)
         self.cpt_cut = np.zeros(m.cpt_elem.shape[0], dtype=np.uint8)
@@ -73,7 +74,7 @@ class ExplicitSolver:
 
     _STATE = ("x", "v", "v_old", "alive", "node_nalive", "mass", "fe", "f_int", "f_int_prev",
               "dx_prev", "f_ext", "react", "e_int", "e_strain", "sig_vm", "dt_e", "frames",
-              "body_wrench", "dmg", "eps0", "cpt_cut", "cpt_gmax", "elem_ncut", "plane_p", "plane_n", "body_v",
+              "body_wrench", "body_impulse", "dmg", "eps0", "cpt_cut", "cpt_gmax", "elem_ncut", "plane_p", "plane_n", "body_v",
               "body_ref", "en",
               "clock")
 
@@ -101,14 +102,15 @@ class ExplicitSolver:
             m.facet_p, m.f_nodal, m.load_t, m.load_v, m.bc_dofs, m.bc_vals, m.bc_t, m.bc_v,
             m.contact_nodes, m.body_ptr, self.plane_p, self.plane_n, self.body_v, self.body_ref,
             m.contact_stiffness, m.friction, m.friction_v_eps, m.cpt_elem, m.cpt_n, m.cpt_cap,
-            m.cpt_len, m.cpt_k, m.cpt_node_k, m.cpt_per_elem, m.plane_cuts, m.params,
+            m.cpt_release, m.cpt_k, m.cpt_node_k, m.cpt_per_elem, m.plane_cuts, m.params,
             m.material.failure_stress_pa, self.damping, self.adaptive_dr, self.dt_max,
             self.dt_fixed, self.safety,
             # state (updated in place)
             self.x, self.v, self.v_old, self.mass, self.alive, self.node_nalive, self.fe,
             self.f_int, self.f_int_prev, self.dx_prev, self.f_ext, self.react, self.e_int,
             self.e_strain, self.sig_vm, self.dt_e, self.frames, m.eps_f, self.dmg, self.eps0,
-            self.cpt_cut, self.cpt_gmax, self.elem_ncut, self.body_wrench, self.en, self.clock,
+            self.cpt_cut, self.cpt_gmax, self.elem_ncut, self.body_wrench, self.body_impulse, self.en,
+            self.clock,
             # control
             float(t_end), int(max_steps), float(hold_time))
         if status == K.INVERTED:

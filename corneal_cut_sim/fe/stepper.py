@@ -99,12 +99,12 @@ def _external_nodal(f_nodal, lam, f_int, f_int_prev, f_ext):
 def advance(X, conn, dndx, wdet, gamma, hg_scale, char_len, rho_e, elem_mass, node_ptr,
             node_elem, node_local, facets, facet_elem, facet_p, f_nodal, load_t, load_v,
             bc_dofs, bc_vals, bc_t, bc_v, contact_nodes, body_ptr, plane_p, plane_n, body_v,
-            body_ref, k_pen, mu, v_eps, cpt_elem, cpt_n, cpt_cap, cpt_len, cpt_k, cpt_node_k,
+            body_ref, k_pen, mu, v_eps, cpt_elem, cpt_n, cpt_cap, cpt_release, cpt_k, cpt_node_k,
             cpt_per_elem, plane_cuts, params, fail_stress,
             damping, adaptive_dr, dt_max, dt_fixed, safety,
             x, v, v_old, mass, alive, node_nalive, fe, f_int, f_int_prev, dx_prev, f_ext, react,
             e_int, e_strain, sig_vm, dt_e, frames, eps_f, dmg, eps0, cpt_cut, cpt_gmax,
-            elem_ncut, body_wrench, en, clock,
+            elem_ncut, body_wrench, body_impulse, en, clock,
             t_end, max_steps, hold_time):
     """Advance the state to time t_end (s) or max_steps steps.
 
@@ -113,6 +113,8 @@ def advance(X, conn, dndx, wdet, gamma, hg_scale, char_len, rho_e, elem_mass, no
     dt = min(dt_max, safety * dt_crit). Returns (status, info): status OK, INVERTED (info = element),
     DT_ABOVE_STABLE, NONFINITE or MAX_STEPS. Loads and prescribed displacements are evaluated
     at min(t, hold_time): a quasi-static solve holds them while the clock runs on.
+    body_impulse (nb, 6) accumulates body_wrench * dt (N s, N m s): the wrench's time integral,
+    from which a caller takes the mean wrench over an interval (what a sampled load cell reads).
     """
     nb = bc_dofs.shape[0]
     steps = 0
@@ -138,7 +140,7 @@ def advance(X, conn, dndx, wdet, gamma, hg_scale, char_len, rho_e, elem_mass, no
                                        body_v, body_ref, k_pen, mu, v_eps, f_ext, body_wrench)
         if cpt_elem.shape[0] > 0:
             dt_contact = min(dt_contact, add_embedded_contact(
-                x, v, mass, t, conn, alive, dmg, sig_vm, cpt_elem, cpt_n, cpt_cap, cpt_len, cpt_k,
+                x, v, mass, t, conn, alive, dmg, sig_vm, cpt_elem, cpt_n, cpt_cap, cpt_release, cpt_k,
                 cpt_node_k, cpt_per_elem, fail_stress, body_ptr, plane_p, plane_n, plane_cuts,
                 body_v, body_ref, mu, v_eps, cpt_cut, cpt_gmax, elem_ncut, clock, f_ext,
                 body_wrench))
@@ -157,6 +159,9 @@ def advance(X, conn, dndx, wdet, gamma, hg_scale, char_len, rho_e, elem_mass, no
         if t + dt > t_end:
             dt = max(t_end - t, 1e-3 * dt)
         dt_avg = dt if dt_prev == 0.0 else 0.5 * (dt + dt_prev)
+        for b in range(body_wrench.shape[0]):
+            for c in range(6):
+                body_impulse[b, c] += body_wrench[b, c] * dt
         # damping: fixed alpha, or adaptive dynamic relaxation (Underwood)
         alpha = damping
         if adaptive_dr:

@@ -1,8 +1,13 @@
 """A keratome insertion into the pressurised corneal dome, sampled like the experiment (200 Hz).
 
 The blade enters the anterior surface at `entry_x_m` on the meridian y = 0, at `angle_deg`
-below the local tangent, heading towards the apex; its width lies across the meridian, so the
-problem is symmetric about y = 0. Phases: IOP applied and brought to equilibrium (dynamic
+below the local tangent (90 = along the inward normal, the default; less tilts it towards the
+apex); its width lies across the meridian, so the problem is symmetric about y = 0. The
+default is a perpendicular "indentation" as the paper describes its PQRST curve: the edges
+cross the whole thickness soon after the puncture, so the engaged edge, and the force, stays
+about constant until the blade's full width reaches the tissue (R at 1.6 mm), then falls as
+the shoulders pass through (S, T). A shallow tunnel (e.g. 25 deg, as in surgery) keeps the
+tip inside the stroma past 1.6 mm, and the force rises until the tip leaves it. Phases: IOP applied and brought to equilibrium (dynamic
 relaxation), approach (`approach_m` to the surface), constant-speed insertion over `travel_m`,
 then the blade holds still for `hold_s`.
 """
@@ -41,9 +46,9 @@ class InsertionConfig:
     material: CorneaMaterial = field(
         default_factory=lambda: CorneaMaterial(failure_stress_pa=PROVISIONAL_FAILURE_STRESS_PA))
     entry_x_m: float = -3e-3
-    angle_deg: float = 25.0
+    angle_deg: float = 90.0
     approach_m: float = 0.2e-3
-    travel_m: float = 4.5e-3
+    travel_m: float = 3.5e-3
     hold_s: float = 0.2
     sample_rate_hz: float = 200.0
     mass_scale_factor: float = 1e4
@@ -62,8 +67,8 @@ class InsertionConfig:
         for name in ("travel_m", "sample_rate_hz", "mass_scale_factor"):
             if not getattr(self, name) > 0:
                 raise FEInputError(f"{name} must be positive, got {getattr(self, name)!r}")
-        if not (0.0 < self.angle_deg < 90.0):
-            raise FEInputError(f"angle_deg must lie in (0, 90), got {self.angle_deg!r}")
+        if not (0.0 < self.angle_deg <= 90.0):
+            raise FEInputError(f"angle_deg must lie in (0, 90], got {self.angle_deg!r}")
 
     @property
     def move_s(self):

@@ -101,9 +101,12 @@ class CuttingSession:
 
     def advance_to_pose(self, t, tip, rotation):
         """Move the blade to pose (tip (3,) m, rotation (3, 3)) reached at time t (s), stepping
-        the model there. Returns the wrench (6,) of the tissue on the blade (N, N m about the
-        tip), whole-eye values. Raises FEInputError for t not after the current time or a
-        non-finite pose; the state is untouched then."""
+        the model there. Returns the mean wrench (6,) of the tissue on the blade over the
+        interval (N, N m about the tip; whole-eye values): the impulse over the interval divided
+        by its length, what a load cell read at the pose rate reports (a box-car anti-alias
+        filter), so vibrations faster than the pose rate average out instead of aliasing.
+        Raises FEInputError for t not after the current time or a non-finite pose; the state
+        is untouched then."""
         tip = np.asarray(tip, float)
         rotation = np.asarray(rotation, float)
         if tip.shape != (3,) or rotation.shape != (3, 3):
@@ -116,15 +119,21 @@ class CuttingSession:
         velocity = (tip - self.tip) / dt
         pts, nrm = self.keratome.world_planes(self.tip, rotation)
         self.solver.set_body_motion(0, pts, nrm, self.tip, velocity)
+        impulse0, t_start = self.solver.body_impulse[0].copy(), self.solver.time
         self.solver.advance_to(self._t0 + t)
         self.tip, self.rotation = tip, rotation
-        return self.wrench()
+        return self._whole_eye((self.solver.body_impulse[0] - impulse0)
+                               / (self.solver.time - t_start))
 
     # -- state ----------------------------------------------------------------------------
     def wrench(self):
-        """Wrench (6,) of the tissue on the blade: force N, moment N m about the tip. A half
-        model (symmetric about y = 0) carries half of F_x, F_z and M_y and none of the rest."""
-        w = np.array(self.solver.body_wrench[0], dtype=float)
+        """Wrench (6,) of the tissue on the blade now: force N, moment N m about the tip."""
+        return self._whole_eye(self.solver.body_wrench[0])
+
+    def _whole_eye(self, w):
+        """Whole-eye wrench (6,) from the model's: a half model (symmetric about y = 0)
+        carries half of F_x, F_z and M_y and none of the rest."""
+        w = np.array(w, dtype=float)
         if self.cfg.half:
             w = w * np.array([2.0, 0.0, 2.0, 0.0, 2.0, 0.0])
         return w
