@@ -1,3 +1,5 @@
-# Fitted by `corneal-cut-sim calibrate --mesh realtime` on 2026-12-15: the paper's 2 mm/s
-# cutting (Q-R plateau) forces at 15 mmHg, 18 mmHg; rms plateau error 0.0354 N after 3 evaluations.
-cutting_stress_pa: 838020.51813595
+# Fitted by `corneal-cut-sim calibrate --mesh realtime` on 2026-12-15, at 15 mmHg, 18 mmHg, 2 mm/s:
+# failure_stress_pa (A) on the peaks the paper's cutting force and drop imply, rms 0.0384 N after 4 evaluations;
+# cutting_stress_pa (sigma_c) on the paper's cutting (Q-R plateau) forces, rms 0.0345 N after 3 evaluations.
+cutting_stress_pa: 691456.020236898
+failure_stress_pa: 319933.9340810524

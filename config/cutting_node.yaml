@@ -14,7 +14,8 @@
     material.b: 32.88                     # Eq. 1 exponent b (-)
     material.failure_stress_pa: 0.0       # Eq. 4 failure stress A (Pa), puncture; 0 = library's
     material.cutting_stress_pa: 0.0       # edge strength (Pa); 0 = config/calibration.yaml
-    material.cutting_release_spacings: 4.0 # edge traction's release, in point spacings
+    material.cutting_release_spacings: 0.0 # edge traction's release (spacings); 0 = library's
+    material.puncture_length_m: 0.0       # nonlocal radius of the puncture check (m); 0 = library's
     material.poisson: 0.49                # small-strain Poisson's ratio (-)
     material.fracture_energy_j_m2: 0.0    # crack-band regularisation; 0 = instant deletion
     # frames and conventions

@@ -1,12 +1,13 @@
-"""`calibrate`: fit the edge strength sigma_c on the paper's 2 mm/s cutting forces.
+"""`calibrate`: fit the two strengths on the paper's 2 mm/s values.
 
-The paper validated its FE at 2 mm/s and states the plateau ("cutting") force there at 15 and
-18 mmHg. The model has two strengths: A (Eq. 4 on the element stress) decides when the tissue is
-first punctured, and sigma_c (Eq. 4 on the traction at the blade's edges) sets the cutting force
-after it. The paper states no puncture force, so A keeps its provisional value and the fit finds
-the sigma_c whose mean cutting-force residual at those two conditions is zero (secant on
-log sigma_c, scipy), each evaluation two full insertions. The result goes to
-config/calibration.yaml with its provenance.
+The paper validated its FE at 2 mm/s. The model has two strengths: A (Eq. 4 on the nonlocal
+element stress) decides when the tissue is first punctured, and sigma_c (Eq. 4 on the traction
+at the blade's edges) sets the cutting force after it. The paper states the cutting force and
+the drop P->Q at 2 mm/s, not the peak itself; with Q at the plateau's level they imply the
+peak P = F_cut / (1 - drop). Stage 1 finds the A whose mean peak residual at 15 and 18 mmHg is
+zero (short runs through the puncture), stage 2 the sigma_c whose mean cutting-force residual
+is zero (runs that stop 0.3 mm past full width); both by a secant on the log (scipy). The
+result goes to config/calibration.yaml with its provenance.
 """
 import datetime
 import math
@@ -25,6 +26,7 @@ from corneal_cut_sim.validation import features_of, run_grid
 CALIBRATION_FILE = "calibration.yaml"
 FIT_VELOCITY_M_S = mm_s_to_m_s(2.0)
 FIT_MARGIN_M = 0.3e-3  # travel past full width in the fit's runs
+PEAK_TRAVEL_M = 1.2e-3  # travel of the puncture (stage 1) runs
 
 
 def fit_conditions(targets=None):
@@ -34,18 +36,42 @@ def fit_conditions(targets=None):
                   if math.isclose(v, FIT_VELOCITY_M_S))
 
 
-def plateau_residuals(base_cfg, cutting_stress_pa, conditions, progress=None,
-                      on_sample_factory=None):
-    """Simulated minus paper cutting force (N) per condition for one edge strength (Pa).
-    on_sample_factory(v, p): as in validation.run_grid (rerun recordings)."""
-    mat = replace(base_cfg.material, cutting_stress_pa=float(cutting_stress_pa))
-    # the cutting force ends at full width: the run need not go further (it is causal)
-    travel = min(base_cfg.travel_m, load_paper_targets()["r_insertion_m"] + FIT_MARGIN_M)
-    cfg = replace(base_cfg, material=mat, travel_m=travel, hold_s=0.0)
+def implied_peaks(targets=None):
+    """[(velocity m/s, iop Pa, peak N)]: the peak the paper's 2 mm/s cutting force and drop
+    imply, P = F_cut / (1 - drop)."""
+    t = targets or load_paper_targets()
+    drop = next(d for v, d in t["drop_fraction"].items() if math.isclose(v, FIT_VELOCITY_M_S))
+    return [(v, p, f / (1.0 - drop)) for v, p, f in fit_conditions(t)]
+
+
+def _residuals(base_cfg, material, travel_m, conditions, feature, progress=None,
+               on_sample_factory=None):
+    """Simulated minus paper `feature` (N) per condition, with this material, on runs that
+    stop after travel_m (m). on_sample_factory(v, p): as in validation.run_grid."""
+    cfg = replace(base_cfg, material=material, travel_m=min(base_cfg.travel_m, travel_m),
+                  hold_s=0.0)
     runs = run_grid(cfg, [(v, p) for v, p, _ in conditions], progress=progress,
                     on_sample_factory=on_sample_factory)
-    sim = [features_of(runs[(v, p)])["cutting_force_n"] for v, p, _ in conditions]
+    sim = [features_of(runs[(v, p)])[feature] for v, p, _ in conditions]
     return np.array(sim) - np.array([f for _, _, f in conditions])
+
+
+def plateau_residuals(base_cfg, cutting_stress_pa, conditions, progress=None,
+                      on_sample_factory=None):
+    """Simulated minus paper cutting force (N) per condition for one edge strength (Pa)."""
+    mat = replace(base_cfg.material, cutting_stress_pa=float(cutting_stress_pa))
+    # the cutting force ends at full width: the run need not go further (it is causal)
+    travel = load_paper_targets()["r_insertion_m"] + FIT_MARGIN_M
+    return _residuals(base_cfg, mat, travel, conditions, "cutting_force_n", progress,
+                      on_sample_factory)
+
+
+def peak_residuals(base_cfg, failure_stress_pa, conditions, progress=None,
+                   on_sample_factory=None):
+    """Simulated minus implied peak P (N) per condition for one failure stress A (Pa)."""
+    mat = replace(base_cfg.material, failure_stress_pa=float(failure_stress_pa))
+    return _residuals(base_cfg, mat, PEAK_TRAVEL_M, conditions, "peak_force_n", progress,
+                      on_sample_factory)
 
 
 def _eval_recordings(recordings, k):
@@ -59,53 +85,83 @@ def _eval_recordings(recordings, k):
     return factory
 
 
-def calibrate(base_cfg, max_evaluations=6, xtol=0.01, progress=None, log=None,
-              recordings=None):
-    """Fit sigma_c by a secant iteration (scipy.optimize.root_scalar) on its log, on the mean
-    cutting-force residual; the second guess scales sigma_c by target / simulated (the force is
-    close to proportional to it). Starts from the config's edge strength. Returns
-    {'cutting_stress_pa', 'rms_error_n', 'evaluations': [(sigma_c, residuals)], 'conditions',
-    'converged'}. recordings: a recording.RunRecordings that gets one recording per run,
-    named by evaluation."""
+def _secant_fit(residuals, x_start, conditions, name, unit_scale, max_evaluations, xtol,
+                log, history):
+    """Root of the mean residual in log(strength) by scipy's secant; the second guess scales
+    the strength by target / simulated. residuals(strength, k) -> (n,) N, k the evaluation's
+    index; every evaluation is appended to history as (strength, residuals) and never repeated.
+    Returns (best strength, its residuals, converged)."""
     from scipy.optimize import root_scalar
-    conditions = fit_conditions()
-    history, cache = [], {}
+    cache = {}
 
     def mean_residual(log_a):
-        if log_a in cache:  # each evaluation is two full insertions: never repeat one
+        if log_a in cache:  # each evaluation is two insertions: never repeat one
             return cache[log_a]
         a = math.exp(log_a)
-        res = plateau_residuals(base_cfg, a, conditions, progress,
-                                on_sample_factory=_eval_recordings(recordings, len(history)))
+        res = residuals(a, len(history))
         history.append((a, res.tolist()))
         if log:
-            log(f"sigma_c = {a / 1e6:.4f} MPa: cutting-force residuals {np.round(res, 4).tolist()} N")
+            log(f"{name} = {a / unit_scale:.4f} MPa: residuals {np.round(res, 4).tolist()} N")
         if not np.all(np.isfinite(res)):
-            raise RuntimeError(f"no cutting force at sigma_c = {a:.4g} Pa: cannot calibrate")
+            raise RuntimeError(f"feature not found at {name} = {a:.4g} Pa: cannot calibrate")
         cache[log_a] = float(np.mean(res))
         return cache[log_a]
 
-    x0 = math.log(base_cfg.material.edge_strength_pa)
+    x0 = math.log(x_start)
     r0 = mean_residual(x0)
     target = float(np.mean([f for _, _, f in conditions]))
     x1 = x0 + math.log(target / max(target + r0, 1e-6))
     sol = root_scalar(mean_residual, x0=x0, x1=x1, method="secant", xtol=xtol,
                       maxiter=max(1, max_evaluations - 2))
     best_a, best_res = min(history, key=lambda h: float(np.sum(np.square(h[1]))))
-    return {"cutting_stress_pa": best_a,
-            "rms_error_n": float(np.sqrt(np.mean(np.square(best_res)))),
-            "evaluations": history, "conditions": conditions, "converged": bool(sol.converged)}
+    return best_a, best_res, bool(sol.converged)
+
+
+def calibrate(base_cfg, max_evaluations=6, xtol=0.01, progress=None, log=None,
+              recordings=None, fit_failure_stress=True):
+    """Fit A on the implied peaks (stage 1, unless fit_failure_stress is False), then sigma_c
+    on the cutting forces (stage 2), each by :func:`_secant_fit` from the config's values, at
+    most max_evaluations each. Returns {'failure_stress_pa', 'cutting_stress_pa',
+    'rms_error_n' (cutting force), 'rms_peak_error_n', 'evaluations': [(sigma_c, residuals)],
+    'peak_evaluations': [(A, residuals)], 'conditions', 'peak_conditions', 'converged'}.
+    recordings: a recording.RunRecordings that gets one recording per run, named by stage and
+    evaluation."""
+    conditions, peaks = fit_conditions(), implied_peaks()
+    a_fit, peak_hist, rms_peak, ok_a = base_cfg.material.failure_stress_pa, [], float("nan"), True
+    if fit_failure_stress:
+        a_fit, res_a, ok_a = _secant_fit(
+            lambda a, k: peak_residuals(base_cfg, a, peaks, progress,
+                                        _eval_recordings(recordings, f"A{k}")),
+            base_cfg.material.failure_stress_pa, peaks, "A", 1e6, max_evaluations, xtol, log,
+            peak_hist)
+        rms_peak = float(np.sqrt(np.mean(np.square(res_a))))
+    cfg = replace(base_cfg, material=replace(base_cfg.material, failure_stress_pa=a_fit))
+    history = []
+    s_fit, res_s, ok_s = _secant_fit(
+        lambda a, k: plateau_residuals(cfg, a, conditions, progress,
+                                       _eval_recordings(recordings, k)),
+        cfg.material.edge_strength_pa, conditions, "sigma_c", 1e6, max_evaluations, xtol, log,
+        history)
+    return {"failure_stress_pa": float(a_fit), "cutting_stress_pa": s_fit,
+            "rms_error_n": float(np.sqrt(np.mean(np.square(res_s)))),
+            "rms_peak_error_n": rms_peak, "evaluations": history,
+            "peak_evaluations": peak_hist, "conditions": conditions,
+            "peak_conditions": peaks, "converged": ok_a and ok_s}
 
 
 def write_calibration(result, mesh, path=None):
-    """config/calibration.yaml (or path): sigma_c with a provenance comment; atomic."""
+    """config/calibration.yaml (or path): A and sigma_c with a provenance comment; atomic."""
     path = path or os.path.join(config_dir(), CALIBRATION_FILE)
     stamp = datetime.date.today().isoformat()
     conds = ", ".join(f"{pa_to_mmhg(p):g} mmHg" for _, p, _ in result["conditions"])
-    text = (f"# Fitted by `corneal-cut-sim calibrate --mesh {mesh}` on {stamp}: the paper's 2 mm/s\n"
-            f"# cutting (Q-R plateau) forces at {conds}; rms plateau error "
-            f"{result['rms_error_n']:.4f} N after {len(result['evaluations'])} evaluations.\n"
-            + yaml.safe_dump({"cutting_stress_pa": float(result["cutting_stress_pa"])}))
+    text = (f"# Fitted by `corneal-cut-sim calibrate --mesh {mesh}` on {stamp}, at {conds}, 2 mm/s:\n"
+            f"# failure_stress_pa (A) on the peaks the paper's cutting force and drop imply, "
+            f"rms {result['rms_peak_error_n']:.4f} N after {len(result['peak_evaluations'])} "
+            f"evaluations;\n# cutting_stress_pa (sigma_c) on the paper's cutting (Q-R plateau) "
+            f"forces, rms {result['rms_error_n']:.4f} N after {len(result['evaluations'])} "
+            f"evaluations.\n"
+            + yaml.safe_dump({"failure_stress_pa": float(result["failure_stress_pa"]),
+                              "cutting_stress_pa": float(result["cutting_stress_pa"])}))
     tmp = f"{path}.tmp"
     with open(tmp, "w") as fh:
         fh.write(text)
@@ -113,13 +169,19 @@ def write_calibration(result, mesh, path=None):
     return path
 
 
-def calibrated_cutting_stress(path=None):
-    """sigma_c (Pa) from config/calibration.yaml, or None if there is no calibration."""
+def calibrated_strengths(path=None):
+    """{'failure_stress_pa': A, 'cutting_stress_pa': sigma_c} (Pa) from
+    config/calibration.yaml (a key may be missing), or {} if there is no calibration."""
     path = path or os.path.join(config_dir(), CALIBRATION_FILE)
     if not os.path.exists(path):
-        return None
+        return {}
     with open(path) as fh:
         data = yaml.safe_load(fh) or {}
-    a = float(data["cutting_stress_pa"])
-    CorneaMaterial(cutting_stress_pa=a)  # validates
-    return a
+    out = {k: float(data[k]) for k in ("failure_stress_pa", "cutting_stress_pa") if k in data}
+    CorneaMaterial(**out)  # validates
+    return out
+
+
+def calibrated_cutting_stress(path=None):
+    """sigma_c (Pa) from config/calibration.yaml, or None if there is no calibration."""
+    return calibrated_strengths(path).get("cutting_stress_pa")

@@ -212,8 +212,9 @@ def cmd_calibrate(args):
             recordings.finish()
         return 2
     path = write_calibration(result, cfg.mesh, args.out)
-    print(f"sigma_c = {result['cutting_stress_pa'] / 1e6:.4f} MPa, rms cutting-force error "
-          f"{result['rms_error_n']:.4f} N; wrote {path}")
+    print(f"A = {result['failure_stress_pa'] / 1e6:.4f} MPa (rms peak error "
+          f"{result['rms_peak_error_n']:.4f} N), sigma_c = {result['cutting_stress_pa'] / 1e6:.4f} "
+          f"MPa (rms cutting-force error {result['rms_error_n']:.4f} N); wrote {path}")
     return recordings.finish() if recordings is not None else 0  # last: nothing else is lost
 
 
@@ -267,11 +268,11 @@ def build_parser():
                     help="also: mass scaling halved and the refined mesh at 2 mm/s, 15 mmHg")
     add_rerun_args(va)  # --rerun FOLDER or FILE.rrd: one recording per run
     va.set_defaults(func=cmd_validate)
-    ca = sub.add_parser("calibrate", help="fit the edge strength on the paper's 2 mm/s forces")
+    ca = sub.add_parser("calibrate", help="fit A and the edge strength on the paper's 2 mm/s values")
     ca.add_argument("--mesh", default="realtime", help="mesh preset: realtime or paper")
     ca.add_argument("--config", default=None, help="scenario YAML (SI units)")
     ca.add_argument("--out", default=None, help="calibration YAML (default config/calibration.yaml)")
-    ca.add_argument("--max-evaluations", type=int, default=8, help="model evaluations (2 runs each)")
+    ca.add_argument("--max-evaluations", type=int, default=8, help="model evaluations per strength (2 runs each)")
     add_rerun_args(ca)  # --rerun FOLDER or FILE.rrd: one recording per run
     ca.set_defaults(func=cmd_calibrate)
     n = sub.add_parser("node", help="run the rclpy cutting node (same as the cutting_node script)")

@@ -72,14 +72,15 @@ def load_insertion_config(path=None, **overrides):
     kwargs = {}
     from corneal_cut_sim.scenario.insertion import PROVISIONAL_FAILURE_STRESS_PA
     material_data = dict(_read_yaml(config_dir() / "cornea_material.yaml", "material config"))
+    # the strengths fitted by `calibrate` (config/calibration.yaml), where the material file
+    # leaves them open (A = .inf, sigma_c = 0); A falls back to the provisional value
+    from corneal_cut_sim.calibration import calibrated_strengths
+    fitted = calibrated_strengths()
     if not math.isfinite(float(material_data.get("failure_stress_pa", math.inf))):
-        material_data["failure_stress_pa"] = PROVISIONAL_FAILURE_STRESS_PA  # cutting needs an A
-    if not material_data.get("cutting_stress_pa"):
-        # the edge strength fitted by `calibrate` (config/calibration.yaml), if there is one
-        from corneal_cut_sim.calibration import calibrated_cutting_stress
-        fitted = calibrated_cutting_stress()
-        if fitted:
-            material_data["cutting_stress_pa"] = fitted
+        material_data["failure_stress_pa"] = fitted.get("failure_stress_pa",
+                                                        PROVISIONAL_FAILURE_STRESS_PA)
+    if not material_data.get("cutting_stress_pa") and "cutting_stress_pa" in fitted:
+        material_data["cutting_stress_pa"] = fitted["cutting_stress_pa"]
     if "material" in data:
         material_data.update(data.pop("material") or {})
     for key, cls in nested.items():

@@ -80,9 +80,12 @@ PARAMETERS = {
     "material.cutting_stress_pa": (0.0, "edge strength sigma_c (Pa), Eq. 4 on the blade-edge "
                                         "traction; 0 = the library's (config/calibration.yaml)",
                                    (0.0, 1e10), True),
-    "material.cutting_release_spacings": (4.0, "release of the edge traction after its peak, "
-                                                "in embedded-point spacings (-)",
-                                          (0.1, 100.0), True),
+    "material.puncture_length_m": (0.0, "radius of the nonlocal stress average the puncture "
+                                         "(A) is checked on (m); 0 = the library's",
+                                   (0.0, 0.01), True),
+    "material.cutting_release_spacings": (0.0, "release of the edge traction after its peak, "
+                                                "in embedded-point spacings (-); 0 = the "
+                                                "library's", (0.0, 100.0), True),
     "material.poisson": (0.49, "small-strain Poisson's ratio (-)", (0.0, 0.4999), True),
     "material.fracture_energy_j_m2": (0.0, "crack-band fracture energy (J/m^2); 0 = instant "
                                            "Eq. 4 deletion", (0.0, 1e4), True),
@@ -156,7 +159,10 @@ def session_config(params):
                            or base.material.failure_stress_pa),
         cutting_stress_pa=(params["material.cutting_stress_pa"]
                            or base.material.cutting_stress_pa),
-        cutting_release_spacings=params["material.cutting_release_spacings"],
+        cutting_release_spacings=(params["material.cutting_release_spacings"]
+                                  or base.material.cutting_release_spacings),
+        puncture_length_m=(params["material.puncture_length_m"]
+                           or base.material.puncture_length_m),
         poisson=params["material.poisson"],
         fracture_energy_j_m2=params["material.fracture_energy_j_m2"])
     # poses may leave the symmetry plane: always the whole eye

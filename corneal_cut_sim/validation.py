@@ -59,12 +59,14 @@ def features_of(rows, full_width_at_m=1.6e-3):
     return feats
 
 
-def quasi_static_ratio(rows, t_from, t_to):
-    """Largest kinetic / internal energy ratio (-) over t_from <= t <= t_to (s); NaN if empty."""
+def quasi_static_ratio(rows, t_from, t_before):
+    """Largest kinetic / internal energy ratio (-) over t_from <= t < t_before (s); NaN if
+    empty. For "before the puncture" t_before is the puncture sample: its interval holds the
+    failure's dynamic release."""
     t = rows[:, 0]
-    if not (math.isfinite(t_from) and math.isfinite(t_to)):
+    if not (math.isfinite(t_from) and not math.isnan(t_before)):
         return float("nan")
-    sel = (t >= t_from) & (t <= t_to) & (rows[:, 11] > 0)
+    sel = (t >= t_from) & (t < t_before) & (rows[:, 11] > 0)
     return float((rows[sel, 10] / rows[sel, 11]).max()) if sel.any() else float("nan")
 
 
@@ -116,7 +118,7 @@ def compare(results, targets=None, breach_times=None):
             quasi_static_ratio(rows, f["onset_time_s"], t_b), None, None, "-",
             upper=QUASI_STATIC_MAX)
         add("KE/IE over the whole run (max)", cond,
-            quasi_static_ratio(rows, 0.0, float(rows[-1, 0])), None, None, "-")
+            quasi_static_ratio(rows, 0.0, math.inf), None, None, "-")
         t_q = f["q_time_s"] if math.isfinite(f["q_time_s"]) else f["onset_time_s"]
         x_q = float(np.interp(t_q, rows[:, 0], rows[:, 1])) if math.isfinite(t_q) else 0.0
         add("largest 200 Hz jump, Q..full width", cond,

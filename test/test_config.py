@@ -39,13 +39,14 @@ def test_demo_cli_reads_the_material_and_rejects_a_bad_one(tmp_path, capsys):
 
 
 def test_scenario_config_gets_a_finite_failure_stress():
-    """The scenario's strengths: the provisional A, and the edge strength fitted by calibrate
-    when config/calibration.yaml exists (else A)."""
-    from corneal_cut_sim.calibration import calibrated_cutting_stress
+    """The scenario's strengths: A and the edge strength fitted by calibrate when
+    config/calibration.yaml holds them (else the provisional A, and A for the edge)."""
+    from corneal_cut_sim.calibration import calibrated_strengths
     from corneal_cut_sim.config import load_insertion_config
     from corneal_cut_sim.scenario.insertion import PROVISIONAL_FAILURE_STRESS_PA
     cfg = load_insertion_config()
-    assert cfg.material.failure_stress_pa == PROVISIONAL_FAILURE_STRESS_PA
-    fitted = calibrated_cutting_stress()
-    assert cfg.material.edge_strength_pa == (fitted or PROVISIONAL_FAILURE_STRESS_PA)
+    fitted = calibrated_strengths()
+    a = fitted.get("failure_stress_pa", PROVISIONAL_FAILURE_STRESS_PA)
+    assert cfg.material.failure_stress_pa == a
+    assert cfg.material.edge_strength_pa == fitted.get("cutting_stress_pa", a)
     assert cfg.material.a_pa == 0.22e6

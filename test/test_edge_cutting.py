@@ -81,3 +81,34 @@ def test_without_failure_stress_nothing_is_cut():
     s, _, w = _block(failure_stress=np.inf, t_end=0.25)
     assert not s.cpt_cut.any() and s.clock[5] == 0.0
     assert w[-1, 2] > w[len(w) // 2, 2] > 0.0  # the blade only indents: force keeps rising
+
+
+def test_nonlocal_puncture_stress():
+    """The breach is checked on the von Mises stress averaged over puncture_length_m around
+    the most stressed centre element: a uniform field at A breaches, one element at twice A
+    among unstressed neighbours does not (but does with radius 0), and the average equals the
+    explicit weighted sum."""
+    from corneal_cut_sim.fe.kernels import CK_BREACHED, N_CK, check_breach
+    mesh = box_mesh(6, 6, 6, (3e-3, 3e-3, 3e-3))
+    centroid = np.ascontiguousarray(mesh.nodes[mesh.elems].mean(axis=1))
+    vol = np.full(mesh.n_elems, (0.5e-3) ** 3)
+    centres = np.arange(mesh.n_elems)
+
+    def breached(sig, radius, a=1e6, which=centres):
+        clock = np.zeros(N_CK)
+        check_breach(sig, which, centroid, vol, radius, a, clock)
+        return bool(clock[CK_BREACHED] == 1.0)
+
+    assert breached(np.full(mesh.n_elems, 1e6), 0.8e-3)
+    spike = np.zeros(mesh.n_elems)
+    spike[40] = 2e6
+    assert breached(spike, 0.0) and not breached(spike, 0.8e-3)
+    # the weighted mean around element 40, by hand
+    d2 = ((centroid - centroid[40]) ** 2).sum(axis=1) / (0.8e-3) ** 2
+    w = np.where(d2 < 1, vol * (1 - d2) ** 2, 0.0)
+    rng = np.random.default_rng(1)
+    sig = rng.uniform(0, 1e6, mesh.n_elems)
+    sig[40] = 3e6
+    mean = (w * sig).sum() / w.sum()
+    assert breached(sig, 0.8e-3, a=mean * (1 - 1e-9)) and not breached(sig, 0.8e-3, a=mean * 1.001)
+    assert not breached(spike, 0.0, which=np.array([0, 1]))  # only the centres count

@@ -10,7 +10,7 @@ import pytest
 from corneal_cut_sim.config import load_insertion_config
 from corneal_cut_sim.scenario.insertion import Insertion
 from corneal_cut_sim.validation import (JUMP_MAX_N, MASS_SCALING_TOL, QUASI_STATIC_MAX,
-                                        features_of, largest_jump)
+                                        features_of, largest_jump, quasi_static_ratio)
 
 FULL_WIDTH_M = 1.6e-3
 
@@ -35,9 +35,9 @@ def test_quasi_static_before_puncture_and_finite(baseline):
     assert np.all(np.isfinite(rows))
     feats = features_of(rows)
     assert 0.0 < feats["onset_time_s"] < t_breach  # it punctures before full width
-    sel = (rows[:, 0] >= feats["onset_time_s"]) & (rows[:, 0] < t_breach)
-    ratio = rows[sel, 10] / rows[sel, 11]
-    assert ratio.size > 10 and ratio.max() < QUASI_STATIC_MAX, ratio.max()
+    assert np.count_nonzero((rows[:, 0] >= feats["onset_time_s"]) & (rows[:, 0] < t_breach)) > 10
+    ratio = quasi_static_ratio(rows, feats["onset_time_s"], t_breach)
+    assert ratio < QUASI_STATIC_MAX, ratio
 
 
 def test_no_chatter_in_the_cutting_phase(baseline):

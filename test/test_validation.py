@@ -54,38 +54,54 @@ def test_outputs_are_written(tmp_path):
     assert js["table"][0]["quantity"] and "v2_mm_s_iop15" in js["features"]
 
 
-def test_calibrate_recovers_a_known_failure_stress(monkeypatch):
-    """Stand-in model: cutting force = k * s^0.9 with k chosen so that s* = 1.7 MPa fits the
-    paper's mean 2 mm/s force; the secant must find s* from a 1 MPa start in a few evaluations."""
-    conds = calibration.fit_conditions()
+def test_calibrate_recovers_known_strengths(monkeypatch):
+    """Stand-in model: peak = k_a A^0.8 and cutting force = k s^0.9, with k_a and k chosen so
+    that A* = 0.6 MPa and s* = 1.7 MPa fit the implied peaks and the paper's 2 mm/s forces; the
+    two secants must find them from 1 MPa starts in a few evaluations each, A first."""
+    conds, peaks = calibration.fit_conditions(), calibration.implied_peaks()
     target = np.array([f for _, _, f in conds])
-    a_true = 1.7e6
-    k = target.mean() / a_true ** 0.9
-    calls = []
+    target_p = np.array([f for _, _, f in peaks])
+    np.testing.assert_allclose(target_p, target / (1 - 0.123))
+    a_true, s_true = 0.6e6, 1.7e6
+    k_a, k = target_p.mean() / a_true ** 0.8, target.mean() / s_true ** 0.9
+    calls, order = [], []
+
+    def fake_peak(base_cfg, a, conditions, progress=None, on_sample_factory=None):
+        order.append("A")
+        return k_a * a ** 0.8 * target_p / target_p.mean() - target_p
 
     def fake(base_cfg, a, conditions, progress=None, on_sample_factory=None):
+        order.append("s")
         calls.append(a)
+        assert base_cfg.material.failure_stress_pa == pytest.approx(a_true, rel=5e-3)
         return k * a ** 0.9 * target / target.mean() - target
 
+    monkeypatch.setattr(calibration, "peak_residuals", fake_peak)
     monkeypatch.setattr(calibration, "plateau_residuals", fake)
     from dataclasses import replace
     from corneal_cut_sim.fe.material import CorneaMaterial
-    cfg = replace(InsertionConfig(), material=CorneaMaterial(failure_stress_pa=1e6))
+    cfg = replace(InsertionConfig(), material=CorneaMaterial(failure_stress_pa=1e6,
+                                                             cutting_stress_pa=1e6))
     out = calibration.calibrate(cfg, max_evaluations=6)
-    assert out["cutting_stress_pa"] == pytest.approx(a_true, rel=5e-3)
+    assert out["failure_stress_pa"] == pytest.approx(a_true, rel=5e-3)
+    assert out["cutting_stress_pa"] == pytest.approx(s_true, rel=5e-3)
     assert len(calls) <= 6 and len(set(calls)) == len(calls)  # no repeated evaluation
-    assert out["rms_error_n"] < 1e-3
+    assert out["rms_error_n"] < 1e-3 and out["rms_peak_error_n"] < 1e-3
+    assert order == sorted(order)  # every A evaluation before the first sigma_c one
 
 
 def test_calibration_file_round_trip(tmp_path):
-    res = {"cutting_stress_pa": 1.234e6, "rms_error_n": 0.001, "evaluations": [(1e6, [0.0])],
-           "conditions": calibration.fit_conditions()}
+    res = {"failure_stress_pa": 0.55e6, "cutting_stress_pa": 1.234e6, "rms_error_n": 0.001,
+           "rms_peak_error_n": 0.002, "evaluations": [(1e6, [0.0])],
+           "peak_evaluations": [(1e6, [0.0])], "conditions": calibration.fit_conditions()}
     path = calibration.write_calibration(res, "realtime", str(tmp_path / "cal.yaml"))
     text = open(path).read()
     assert text.startswith("# Fitted by `corneal-cut-sim calibrate --mesh realtime`")
+    assert calibration.calibrated_strengths(path) == pytest.approx(
+        {"failure_stress_pa": 0.55e6, "cutting_stress_pa": 1.234e6})
     assert calibration.calibrated_cutting_stress(path) == pytest.approx(1.234e6)
     assert calibration.calibrated_cutting_stress(str(tmp_path / "missing.yaml")) is None
-    assert math.isfinite(calibration.calibrated_cutting_stress(path))
+    assert calibration.calibrated_strengths(str(tmp_path / "missing.yaml")) == {}
 
 
 def test_validate_cli_on_a_short_grid(tmp_path, capsys):
@@ -132,9 +148,11 @@ def test_calibrate_records_one_rerun_file_per_run(monkeypatch, tmp_path):
         return a / 2e6 * target - target
 
     monkeypatch.setattr(calibration, "plateau_residuals", fake)
+    monkeypatch.setattr(calibration, "peak_residuals", fake)
     rec = RunRecordings(str(tmp_path / "cal"))
     out = calibration.calibrate(InsertionConfig(), max_evaluations=3, recordings=rec)
     assert rec.finish() == 0
     names = sorted(p.name for p in (tmp_path / "cal").iterdir())
-    assert len(names) == 2 * len(out["evaluations"])
+    assert len(names) == 2 * (len(out["evaluations"]) + len(out["peak_evaluations"]))
+    assert sum(n.startswith("evalA") for n in names) == 2 * len(out["peak_evaluations"])
     assert names[0].startswith("eval0_2mm_s_15mmHg") and all(n.endswith(".rrd") for n in names)

@@ -344,8 +344,38 @@ def add_rigid_contact(x, v, mass, t, nodes, body_ptr, plane_p, plane_n, body_v, 
 
 
 @njit(cache=True)
-def add_embedded_contact(x, v, mass, t, conn, alive, dmg, sig_vm, cpt_elem, cpt_n, cpt_cap,
-                         cpt_release, k_pt, node_k, n_per_elem, fail_stress, body_ptr, plane_p,
+def check_breach(sig_vm, centres, centroid, volume, radius, fail_stress, clock):
+    """Set clock[CK_BREACHED] = 1 once the nonlocal von Mises stress around the most stressed
+    centre element reaches fail_stress (Pa): the puncture (paper Eq. 4, regularised). The
+    average is sum_j w_j sig_vm[j] / sum_j w_j over the elements whose reference centroid
+    (centroid (ne, 3) m) lies within radius (m) of the centre's, w_j = volume[j] (1 - d^2 /
+    radius^2)^2; radius 0 takes the centre's own stress. centres (nc,): element ids. O(ne)."""
+    if clock[CK_BREACHED] > 0.0 or centres.shape[0] == 0:
+        return
+    c = centres[0]
+    for i in range(centres.shape[0]):
+        if sig_vm[centres[i]] > sig_vm[c]:
+            c = centres[i]
+    s = sig_vm[c]
+    if radius > 0.0:
+        num = 0.0
+        den = 0.0
+        r2 = radius * radius
+        for j in range(sig_vm.shape[0]):
+            d2 = ((centroid[j, 0] - centroid[c, 0]) ** 2 + (centroid[j, 1] - centroid[c, 1]) ** 2
+                  + (centroid[j, 2] - centroid[c, 2]) ** 2) / r2
+            if d2 < 1.0:
+                w = volume[j] * (1.0 - d2) ** 2
+                num += w * sig_vm[j]
+                den += w
+        s = num / den
+    if s >= fail_stress:
+        clock[CK_BREACHED] = 1.0
+
+
+@njit(cache=True)
+def add_embedded_contact(x, v, mass, t, conn, alive, dmg, cpt_elem, cpt_n, cpt_cap,
+                         cpt_release, k_pt, node_k, n_per_elem, body_ptr, plane_p,
                          plane_n, plane_cuts, body_v, body_ref, mu, v_eps, cpt_cut, cpt_gmax,
                          elem_ncut, clock, f_ext, body_wrench):
     """Penalty contact of material points embedded in elements with the rigid convex bodies,
@@ -354,12 +384,11 @@ def add_embedded_contact(x, v, mass, t, conn, alive, dmg, sig_vm, cpt_elem, cpt_
     Point p sits in element cpt_elem[p] at shape-function values cpt_n[p] (8,); its position is
     sum_a N_a x_a, and its contact force (the law of :func:`add_rigid_contact`, stiffness k_pt
     N/m) is spread to the element's nodes by the same N_a. Cutting: once the tissue is breached
-    (clock[CK_BREACHED] = 1, set the first time an element carrying points reaches the von Mises
-    stress fail_stress Pa), a point pushed by a cutting plane (plane_cuts[j] = 1) follows a
-    triangular cohesive law in its penetration g: k_pt g up to cpt_cap[p] = sigma_c s_p^2 N
-    (the edge strength on the point's tributary area, s_p its spacing), then down to zero over
-    a further cpt_release[p] m (a few spacings: the release length), unloading along the secant
-    (cpt_gmax (np,) holds the largest g);
+    (clock[CK_BREACHED] = 1, set by :func:`check_breach`), a point pushed by a cutting plane
+    (plane_cuts[j] = 1) follows a triangular cohesive law in its penetration g: k_pt g up to
+    cpt_cap[p] = sigma_c s_p^2 N (the edge strength on the point's tributary area, s_p its
+    spacing), then down to zero over a further cpt_release[p] m (a few spacings: the release
+    length), unloading along the secant (cpt_gmax (np,) holds the largest g);
     once engaged a point stays on its cutting plane (the blade's faces cannot push it aside).
     At zero it is cut: it carries nothing more and its element's damage becomes
     elem_ncut / n_per_elem (stiffness removed in proportion, deleted when all are cut).
@@ -374,9 +403,6 @@ def add_embedded_contact(x, v, mass, t, conn, alive, dmg, sig_vm, cpt_elem, cpt_
         e = cpt_elem[p]
         if alive[e] == 0 or cpt_cut[p] != 0:
             continue
-        if not breached and sig_vm[e] >= fail_stress:
-            breached = True
-            clock[CK_BREACHED] = 1.0
         px, py, pz = 0.0, 0.0, 0.0
         for a in range(8):
             na = cpt_n[p, a]

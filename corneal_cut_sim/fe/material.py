@@ -58,7 +58,11 @@ class CorneaMaterial:
     distance over which a point's edge traction falls from sigma_c to zero once it is cut, in
     point spacings (a regularisation: the work per unit volume swept by the edge, ~ sigma_c x
     this / 2, does not depend on the spacing; a longer release makes the cut front advance
-    smoothly instead of in stick-slip bursts).
+    smoothly instead of in stick-slip bursts). puncture_length_m: radius (m) of the nonlocal
+    average of the von Mises stress that the puncture (A) is checked on, where the blade meets
+    embedded points: the singular stress under a sharp tip, taken element by element, reaches
+    A sooner the finer the mesh; its average over a fixed material volume does not (nonlocal
+    regularisation); 0 = each element's own stress.
     """
 
     a_pa: float = 0.22e6
@@ -69,7 +73,8 @@ class CorneaMaterial:
     equivalent_strain: str = "paper"
     fracture_energy_j_m2: float = 0.0
     cutting_stress_pa: float = 0.0
-    cutting_release_spacings: float = 4.0
+    cutting_release_spacings: float = 6.0
+    puncture_length_m: float = 0.0
     visco_g: float = 0.0
     visco_tau_s: float = 0.0
 
@@ -93,6 +98,10 @@ class CorneaMaterial:
         if not (isinstance(r, (int, float)) and math.isfinite(r) and r > 0):
             raise FEInputError("material constant cutting_release_spacings must be a positive "
                                f"number, got {r!r}")
+        r = self.puncture_length_m
+        if not (isinstance(r, (int, float)) and math.isfinite(r) and r >= 0):
+            raise FEInputError("material constant puncture_length_m must be a number >= 0 (m), "
+                               f"got {r!r}")
         if not (isinstance(self.poisson, (int, float)) and -1.0 < self.poisson < 0.5):
             raise FEInputError(f"material poisson must lie in (-1, 0.5), got {self.poisson!r}")
         if self.equivalent_strain not in KAPPA:

@@ -45,11 +45,13 @@ class Loads:
     contact_elem_set: an element set whose elements also carry embedded contact points, a
     regular grid of m^3 per element (m = contact_points_per_edge), each with stiffness
     contact_stiffness / m^2 (a blade thinner than an element cannot slip between the nodes
-    there). With such points Eq. 4 acts on them instead of deleting elements: once an element
-    carrying points reaches A (the tissue is breached), a point pushed by a cutting plane is cut
-    when its force reaches sigma_c (V_e^(1/3) / m)^2, sigma_c the material's edge strength, and
-    released over the material's cutting_release_spacings point spacings; elements lose
-    stiffness in proportion to their cut points (kernels.add_embedded_contact).
+    there). With such points Eq. 4 acts on them instead of deleting elements: once the von
+    Mises stress averaged over the material's puncture_length_m around an element carrying
+    points reaches A (the tissue is breached, kernels.check_breach), a point pushed by a
+    cutting plane is cut when its force reaches sigma_c (V_e^(1/3) / m)^2, sigma_c the
+    material's edge strength, and released over the material's cutting_release_spacings point
+    spacings; elements lose stiffness in proportion to their cut points
+    (kernels.add_embedded_contact).
     """
 
     pressures: list = field(default_factory=list)
@@ -114,6 +116,8 @@ class Model:
     cpt_k: float = 0.0
     cpt_node_k: np.ndarray = None
     cpt_per_elem: int = 1
+    breach_centres: np.ndarray = None
+    centroid: np.ndarray = None
     plane_cuts: np.ndarray = None
 
     @property
@@ -259,7 +263,8 @@ def build_model(mesh, material, loads=None, rule="reduced", hourglass=0.05,
                  contact_stiffness=k_pen, cpt_elem=cpt_elem, cpt_n=cpt_n, cpt_cap=cpt_cap,
                  cpt_release=cpt_release, cpt_k=cpt_k, cpt_node_k=cpt_node_k,
                  cpt_per_elem=int(loads.contact_points_per_edge) ** 3,
-                 plane_cuts=plane_cuts,
+                 plane_cuts=plane_cuts, breach_centres=np.unique(cpt_elem),
+                 centroid=np.ascontiguousarray(coords.mean(axis=1)),
                  friction=float(loads.friction), friction_v_eps=float(loads.friction_v_eps))
 
 

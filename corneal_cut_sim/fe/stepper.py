@@ -13,7 +13,8 @@ from numba import njit, prange
 from corneal_cut_sim.fe.kernels import (CK_ALPHA, CK_DT, CK_DTCRIT, CK_STEPS, CK_T,
                                         DT_ABOVE_STABLE, EN_DAMP, EN_EXT, EN_HG, EN_KIN, INVERTED,
                                         MAX_STEPS, NONFINITE, OK, add_embedded_contact,
-                                        add_follower_pressure, add_rigid_contact, delete_failed,
+                                        add_follower_pressure, add_rigid_contact, check_breach,
+                                        delete_failed,
                                         element_forces,
                                         gather_nodal, interp)
 
@@ -100,7 +101,8 @@ def advance(X, conn, dndx, wdet, gamma, hg_scale, char_len, rho_e, elem_mass, no
             node_elem, node_local, facets, facet_elem, facet_p, f_nodal, load_t, load_v,
             bc_dofs, bc_vals, bc_t, bc_v, contact_nodes, body_ptr, plane_p, plane_n, body_v,
             body_ref, k_pen, mu, v_eps, cpt_elem, cpt_n, cpt_cap, cpt_release, cpt_k, cpt_node_k,
-            cpt_per_elem, plane_cuts, params, fail_stress,
+            cpt_per_elem, plane_cuts, breach_centres, centroid, volume, breach_radius, params,
+            fail_stress,
             damping, adaptive_dr, dt_max, dt_fixed, safety,
             x, v, v_old, mass, alive, node_nalive, fe, f_int, f_int_prev, dx_prev, f_ext, react,
             e_int, e_strain, sig_vm, dt_e, frames, eps_f, dmg, eps0, cpt_cut, cpt_gmax,
@@ -139,9 +141,11 @@ def advance(X, conn, dndx, wdet, gamma, hg_scale, char_len, rho_e, elem_mass, no
         dt_contact = add_rigid_contact(x, v, mass, t, contact_nodes, body_ptr, plane_p, plane_n,
                                        body_v, body_ref, k_pen, mu, v_eps, f_ext, body_wrench)
         if cpt_elem.shape[0] > 0:
+            check_breach(sig_vm, breach_centres, centroid, volume, breach_radius, fail_stress,
+                         clock)
             dt_contact = min(dt_contact, add_embedded_contact(
-                x, v, mass, t, conn, alive, dmg, sig_vm, cpt_elem, cpt_n, cpt_cap, cpt_release, cpt_k,
-                cpt_node_k, cpt_per_elem, fail_stress, body_ptr, plane_p, plane_n, plane_cuts,
+                x, v, mass, t, conn, alive, dmg, cpt_elem, cpt_n, cpt_cap, cpt_release, cpt_k,
+                cpt_node_k, cpt_per_elem, body_ptr, plane_p, plane_n, plane_cuts,
                 body_v, body_ref, mu, v_eps, cpt_cut, cpt_gmax, elem_ncut, clock, f_ext,
                 body_wrench))
         if dt_contact < np.inf:  # springs in series with the elements: add the frequencies
