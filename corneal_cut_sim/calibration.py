@@ -85,8 +85,7 @@ def _eval_recordings(recordings, k):
     return factory
 
 
-def _secant_fit(residuals, x_start, conditions, name, unit_scale, max_evaluations, xtol,
-                log, history):
+def _secant_fit(residuals, x_start, conditions, name, max_evaluations, xtol, log, history):
     """Root of the mean residual in log(strength) by scipy's secant; the second guess scales
     the strength by target / simulated. residuals(strength, k) -> (n,) N, k the evaluation's
     index; every evaluation is appended to history as (strength, residuals) and never repeated.
@@ -101,7 +100,7 @@ def _secant_fit(residuals, x_start, conditions, name, unit_scale, max_evaluation
         res = residuals(a, len(history))
         history.append((a, res.tolist()))
         if log:
-            log(f"{name} = {a / unit_scale:.4f} MPa: residuals {np.round(res, 4).tolist()} N")
+            log(f"{name} = {a / 1e6:.4f} MPa: residuals {np.round(res, 4).tolist()} N")
         if not np.all(np.isfinite(res)):
             raise RuntimeError(f"feature not found at {name} = {a:.4g} Pa: cannot calibrate")
         cache[log_a] = float(np.mean(res))
@@ -118,33 +117,28 @@ def _secant_fit(residuals, x_start, conditions, name, unit_scale, max_evaluation
 
 
 def calibrate(base_cfg, max_evaluations=6, xtol=0.01, progress=None, log=None,
-              recordings=None, fit_failure_stress=True):
-    """Fit A on the implied peaks (stage 1, unless fit_failure_stress is False), then sigma_c
-    on the cutting forces (stage 2), each by :func:`_secant_fit` from the config's values, at
-    most max_evaluations each. Returns {'failure_stress_pa', 'cutting_stress_pa',
+              recordings=None):
+    """Fit A on the implied peaks (stage 1), then sigma_c on the cutting forces (stage 2),
+    each by :func:`_secant_fit` from the config's values, at most max_evaluations each. Returns {'failure_stress_pa', 'cutting_stress_pa',
     'rms_error_n' (cutting force), 'rms_peak_error_n', 'evaluations': [(sigma_c, residuals)],
     'peak_evaluations': [(A, residuals)], 'conditions', 'peak_conditions', 'converged'}.
     recordings: a recording.RunRecordings that gets one recording per run, named by stage and
     evaluation."""
-    conditions, peaks = fit_conditions(), implied_peaks()
-    a_fit, peak_hist, rms_peak, ok_a = base_cfg.material.failure_stress_pa, [], float("nan"), True
-    if fit_failure_stress:
-        a_fit, res_a, ok_a = _secant_fit(
-            lambda a, k: peak_residuals(base_cfg, a, peaks, progress,
-                                        _eval_recordings(recordings, f"A{k}")),
-            base_cfg.material.failure_stress_pa, peaks, "A", 1e6, max_evaluations, xtol, log,
-            peak_hist)
-        rms_peak = float(np.sqrt(np.mean(np.square(res_a))))
+    conditions, peaks, peak_hist = fit_conditions(), implied_peaks(), []
+    a_fit, res_a, ok_a = _secant_fit(
+        lambda a, k: peak_residuals(base_cfg, a, peaks, progress,
+                                    _eval_recordings(recordings, f"A{k}")),
+        base_cfg.material.failure_stress_pa, peaks, "A", max_evaluations, xtol, log, peak_hist)
     cfg = replace(base_cfg, material=replace(base_cfg.material, failure_stress_pa=a_fit))
     history = []
     s_fit, res_s, ok_s = _secant_fit(
         lambda a, k: plateau_residuals(cfg, a, conditions, progress,
                                        _eval_recordings(recordings, k)),
-        cfg.material.edge_strength_pa, conditions, "sigma_c", 1e6, max_evaluations, xtol, log,
-        history)
+        cfg.material.edge_strength_pa, conditions, "sigma_c", max_evaluations, xtol, log, history)
     return {"failure_stress_pa": float(a_fit), "cutting_stress_pa": s_fit,
             "rms_error_n": float(np.sqrt(np.mean(np.square(res_s)))),
-            "rms_peak_error_n": rms_peak, "evaluations": history,
+            "rms_peak_error_n": float(np.sqrt(np.mean(np.square(res_a)))),
+            "evaluations": history,
             "peak_evaluations": peak_hist, "conditions": conditions,
             "peak_conditions": peaks, "converged": ok_a and ok_s}
 

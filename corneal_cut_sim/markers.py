@@ -27,7 +27,7 @@ BLADE_RGBA = (0.75, 0.75, 0.8, 1.0)
 def stress_colors(von_mises_pa, low_pa=VM_MIN_PA, high_pa=VM_MAX_PA):
     """(n,) Pa -> (n, 3) RGB floats in [0, 1] on the project's one stress scale
     (:mod:`corneal_cut_sim.colour_scale`, shared with the rerun recording): logarithmic, blue at
-    or below low_pa (1 kPa), red at or above high_pa (1 MPa, the provisional failure stress A),
+    or below low_pa (1 kPa), red at or above high_pa (1 MPa, above the puncture stress A),
     through cyan, green and yellow at each quarter of log10(stress)."""
     if not (0 < low_pa < high_pa and math.isfinite(high_pa)):
         raise ValueError(f"stress colour scale needs 0 < low < high, got {low_pa}, {high_pa}")
