@@ -4,7 +4,7 @@ Three TRIANGLE_LIST markers in the node's frame, each with a fixed namespace and
 
 - ``cornea_surface``: the deformed anterior surface, per-vertex colour by the nodal von Mises
   stress on the fixed scale of :func:`stress_colors`;
-- ``cornea_cut``: the faces of the deleted elements (the cut), orange;
+- ``cornea_cut``: the faces of the cut elements (deleted or partly cut), orange;
 - ``keratome``: the blade, grey.
 
 A reset publishes one DELETEALL marker first (:func:`delete_all`).

@@ -13,7 +13,8 @@ state; positions in metres, eye frame, z up):
 =============================  =============================================================
 ``eye/surface``                Mesh3D, deformed anterior surface; vertex colours: von Mises
                                stress on the fixed scale of :mod:`colour_scale`
-``eye/cut``                    Mesh3D, faces of the deleted elements (empty while none)
+``eye/cut``                    Mesh3D, faces of the cut elements, deleted or partly cut
+                               (empty while none)
 ``eye/blade``                  Mesh3D in the blade frame (static) and its pose (Transform3D)
 ``eye/iop``                    static label at the apex: the applied IOP
 ``legend/stress_scale``        static TextDocument: the colour scale and the IOP
@@ -247,7 +248,7 @@ class Recorder:
         rec.log("legend/stress_scale",
                 rr.TextDocument(head + f"**{iop_text}** (static)\n\n"
                                 + colour_scale.legend_markdown()
-                                + "\nCut: faces of deleted elements (dark red). Blade: grey.\n",
+                                + "\nCut: faces of the cut elements (dark red). Blade: grey.\n",
                                 media_type=rr.MediaType.MARKDOWN), static=True)
         rec.log("legend/colour_bar", rr.Image(colour_scale.colour_bar_image()), static=True)
         if blade_local is not None:

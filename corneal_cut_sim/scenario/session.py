@@ -175,8 +175,10 @@ class CuttingSession:
         return Surface(self.solver.x.copy(), tris, self.nodal_von_mises())
 
     def cut_triangles(self):
-        """The deleted elements as triangles over the current node positions, (nt, 3)."""
-        dead = np.flatnonzero(self.solver.alive == 0)
+        """The faces of the cut elements as triangles over the current node positions, (nt, 3):
+        the deleted ones and those with some of their embedded points cut (damage > 0; a
+        0.15 mm blade rarely cuts every point of a 0.5 mm element, so few are ever deleted)."""
+        dead = np.flatnonzero((self.solver.alive == 0) | (self.solver.dmg > 0.0))
         quads = self.mesh.elems[dead][:, FACES].reshape(-1, 4)
         return quads_to_triangles(quads)
 
