@@ -112,3 +112,16 @@ def test_nonlocal_puncture_stress():
     mean = (w * sig).sum() / w.sum()
     assert breached(sig, 0.8e-3, a=mean * (1 - 1e-9)) and not breached(sig, 0.8e-3, a=mean * 1.001)
     assert not breached(spike, 0.0, which=np.array([0, 1]))  # only the centres count
+
+
+def test_body_impulse_is_the_time_integral_of_the_wrench():
+    """body_impulse accumulates body_wrench * dt step by step (what the session divides by the
+    interval to report the mean wrench of a sample)."""
+    s, _, _ = _block(t_end=0.2)  # in contact by now
+    i0 = s.body_impulse[0].copy()
+    acc = np.zeros(6)
+    for _ in range(200):
+        s.step(1)
+        acc += s.body_wrench[0] * s.dt
+    assert np.linalg.norm(acc) > 0
+    np.testing.assert_allclose(s.body_impulse[0] - i0, acc, rtol=1e-12, atol=1e-18)
