@@ -137,7 +137,7 @@ class Insertion:
         """Approach, insert and hold, from the pressurised state. Returns rows (n, 12) as in
         CSV_HEADER. on_sample(t, row, session) is called after every sample (rerun logging).
         Sets breach_time_s: the first sample (s) at which the tissue had failed (the puncture,
-        Eq. 4 on the element stress), NaN if it never did."""
+        Eq. 4 on the nonlocal element stress), NaN if it never did."""
         s = self.session
         s.reset()
         s.place_blade(self.tip0, self.rotation)
