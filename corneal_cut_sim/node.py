@@ -149,22 +149,19 @@ class _Snapshot:
     blade: tuple
 
 
+#: material parameters whose 0 means "the library's value" (calibrated or configured)
+_LIBRARY_DEFAULT_IF_ZERO = ("failure_stress_pa", "cutting_stress_pa", "cutting_release_spacings",
+                            "puncture_length_m")
+
+
 def session_config(params):
     """InsertionConfig from the node parameters (dict name -> value; SI after the mmHg edge)."""
     from corneal_cut_sim.config import load_insertion_config
     base = load_insertion_config()
-    material = dataclasses.replace(
-        base.material, a_pa=params["material.a_pa"], b=params["material.b"],
-        failure_stress_pa=(params["material.failure_stress_pa"]
-                           or base.material.failure_stress_pa),
-        cutting_stress_pa=(params["material.cutting_stress_pa"]
-                           or base.material.cutting_stress_pa),
-        cutting_release_spacings=(params["material.cutting_release_spacings"]
-                                  or base.material.cutting_release_spacings),
-        puncture_length_m=(params["material.puncture_length_m"]
-                           or base.material.puncture_length_m),
-        poisson=params["material.poisson"],
-        fracture_energy_j_m2=params["material.fracture_energy_j_m2"])
+    given = {k: params[f"material.{k}"] for k in ("a_pa", "b", "poisson", "fracture_energy_j_m2")}
+    for k in _LIBRARY_DEFAULT_IF_ZERO:  # 0 = keep the library's (calibrated) value
+        given[k] = params[f"material.{k}"] or getattr(base.material, k)
+    material = dataclasses.replace(base.material, **given)
     # poses may leave the symmetry plane: always the whole eye
     return dataclasses.replace(base, iop_pa=mmhg_to_pa(params["iop_mmhg"]),
                                mesh=params["mesh"], material=material, half=False)

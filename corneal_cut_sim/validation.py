@@ -50,13 +50,19 @@ def features_of(rows, full_width_at_m=1.6e-3):
     force from Q (from the onset if no puncture was found) to the insertion of full blade width
     (the paper's Q-R "cutting force", R being full width), which stays defined when the curve
     has no flat plateau."""
-    t, x, f = rows[:, 0], rows[:, 1], rows[:, 8]
-    feats = extract_pqrst(t, x, f).as_dict()
-    t0 = feats["q_time_s"] if math.isfinite(feats["q_time_s"]) else feats["onset_time_s"]
-    x0 = float(np.interp(t0, t, x)) if math.isfinite(t0) else float("nan")
+    x, f = rows[:, 1], rows[:, 8]
+    feats = extract_pqrst(rows[:, 0], x, f).as_dict()
+    x0 = cutting_start_m(rows, feats)
     feats["cutting_force_n"] = (window_mean_force(x, f, x0, full_width_at_m)
                                 if math.isfinite(x0) else float("nan"))
     return feats
+
+
+def cutting_start_m(rows, feats):
+    """Insertion (m) where the cutting phase starts: at Q, or at the onset if no puncture was
+    found; NaN if the blade never met the tissue. feats: extract_pqrst's dict for rows."""
+    t0 = feats["q_time_s"] if math.isfinite(feats["q_time_s"]) else feats["onset_time_s"]
+    return float(np.interp(t0, rows[:, 0], rows[:, 1])) if math.isfinite(t0) else float("nan")
 
 
 def quasi_static_ratio(rows, t_from, t_before):
@@ -119,8 +125,8 @@ def compare(results, targets=None, breach_times=None):
             upper=QUASI_STATIC_MAX)
         add("KE/IE over the whole run (max)", cond,
             quasi_static_ratio(rows, 0.0, math.inf), None, None, "-")
-        t_q = f["q_time_s"] if math.isfinite(f["q_time_s"]) else f["onset_time_s"]
-        x_q = float(np.interp(t_q, rows[:, 0], rows[:, 1])) if math.isfinite(t_q) else 0.0
+        x_q = cutting_start_m(rows, f)
+        x_q = x_q if math.isfinite(x_q) else 0.0
         add("largest 200 Hz jump, Q..full width", cond,
             largest_jump(rows, x_q, ref["full_width_at_m"]), None, None, "N", upper=JUMP_MAX_N)
         add("non-finite values", cond, float(np.count_nonzero(~np.isfinite(rows))), 0.0, 0.0, "-")

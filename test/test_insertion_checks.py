@@ -10,7 +10,8 @@ import pytest
 from corneal_cut_sim.config import load_insertion_config
 from corneal_cut_sim.scenario.insertion import Insertion
 from corneal_cut_sim.validation import (JUMP_MAX_N, MASS_SCALING_TOL, QUASI_STATIC_MAX,
-                                        features_of, largest_jump, quasi_static_ratio)
+                                        cutting_start_m, features_of, largest_jump,
+                                        quasi_static_ratio)
 
 FULL_WIDTH_M = 1.6e-3
 
@@ -46,7 +47,7 @@ def test_no_chatter_in_the_cutting_phase(baseline):
     """No single-sample change of the 200 Hz axial force above 0.02 N from Q to full width."""
     rows, _ = baseline
     feats = features_of(rows)
-    x_q = float(np.interp(feats["q_time_s"], rows[:, 0], rows[:, 1]))
+    x_q = cutting_start_m(rows, feats)
     assert x_q < 1.0e-3  # the cutting phase is most of the curve
     jump = largest_jump(rows, x_q, FULL_WIDTH_M)
     assert jump < JUMP_MAX_N, f"largest jump {jump:.4f} N"
