@@ -174,7 +174,7 @@ def cmd_validate(args):
     table, feats = V.compare(results, breach_times=breach)
     table += checks
     header = (f"Mesh `{cfg.mesh}`{' (half model)' if cfg.half else ''}, failure stress A = "
-              f"{cfg.material.failure_stress_pa / 1e6:.4g} MPa, edge strength sigma_c = "
+              f"{cfg.material.failure_stress_pa / 1e6:.4g} MPa, edge resistance sigma_c = "
               f"{cfg.material.edge_strength_pa / 1e6:.4g} MPa, mass scaling "
               f"{cfg.mass_scale_factor:g}, {len(results)} runs.")
     V.write_outputs(args.out, table, feats, header)

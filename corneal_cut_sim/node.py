@@ -77,15 +77,15 @@ PARAMETERS = {
     "material.failure_stress_pa": (0.0, "Eq. 4 failure stress A (Pa), the puncture; 0 = the "
                                           "library's (provisional 1 MPa)",
                                    (0.0, 1e10), True),
-    "material.cutting_stress_pa": (0.0, "edge strength sigma_c (Pa), Eq. 4 on the blade-edge "
-                                        "traction; 0 = the library's (config/calibration.yaml)",
+    "material.cutting_stress_pa": (0.0, "edge resistance sigma_c (J/m^3 = Pa): work of Eq. 4's "
+                                        "blade-edge cut per unit volume; 0 = the library's "
+                                        "(config/calibration.yaml)",
                                    (0.0, 1e10), True),
     "material.puncture_length_m": (0.0, "radius of the nonlocal stress average the puncture "
                                          "(A) is checked on (m); 0 = the library's",
                                    (0.0, 0.01), True),
-    "material.cutting_release_spacings": (0.0, "release of the edge traction after its peak, "
-                                                "in embedded-point spacings (-); 0 = the "
-                                                "library's", (0.0, 100.0), True),
+    "material.cutting_release_m": (0.0, "release of the edge traction after its peak (m); "
+                                         "0 = the library's", (0.0, 0.01), True),
     "material.poisson": (0.49, "small-strain Poisson's ratio (-)", (0.0, 0.4999), True),
     "material.fracture_energy_j_m2": (0.0, "crack-band fracture energy (J/m^2); 0 = instant "
                                            "Eq. 4 deletion", (0.0, 1e4), True),
@@ -150,7 +150,7 @@ class _Snapshot:
 
 
 #: material parameters whose 0 means "the library's value" (calibrated or configured)
-_LIBRARY_DEFAULT_IF_ZERO = ("failure_stress_pa", "cutting_stress_pa", "cutting_release_spacings",
+_LIBRARY_DEFAULT_IF_ZERO = ("failure_stress_pa", "cutting_stress_pa", "cutting_release_m",
                             "puncture_length_m")
 
 

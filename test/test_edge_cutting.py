@@ -13,7 +13,7 @@ ROT = np.column_stack([(0.0, 0.0, -1.0), (1.0, 0.0, 0.0), (0.0, -1.0, 0.0)])
 V = 2e-3  # m/s
 
 
-def _block(failure_stress=1e6, points=3, t_end=0.3, every=0.005, release=1.0):
+def _block(failure_stress=1e6, points=3, t_end=0.3, every=0.005, release=0.13e-3):
     mesh = box_mesh(10, 3, 4, (5e-3, 1.5e-3, 1e-3), origin=(-2.5e-3, -0.75e-3, -1e-3))
     mesh.elem_sets = {"band": np.arange(mesh.n_elems)}
     mesh.node_sets["none"] = np.zeros(0, np.int64)
@@ -24,7 +24,7 @@ def _block(failure_stress=1e6, points=3, t_end=0.3, every=0.005, release=1.0):
                   contact_points_per_edge=points,
                   bodies=[RigidBody(list(zip(pts, nrm)), (0.0, 0.0, -V), tip0,
                                     cutting_planes=k.cutting_planes)])
-    mat = CorneaMaterial(failure_stress_pa=failure_stress, cutting_release_spacings=release)
+    mat = CorneaMaterial(failure_stress_pa=failure_stress, cutting_release_m=release)
     model = build_model(mesh, mat, loads, mass_scale_factor=1e4)
     s = ExplicitSolver(model, damping=1e3)
     forces = []
@@ -64,17 +64,29 @@ def test_blade_cuts_points_in_its_path_with_a_continuous_force():
     np.testing.assert_allclose(s.dmg, np.where(s.alive == 1, per, 1.0), atol=1e-12)
 
 
-def test_release_length_is_in_point_spacings():
-    """The edge traction falls to zero over cutting_release_spacings point spacings: the model's
-    release lengths, and a longer release cuts fewer points over the same travel."""
+def test_cohesive_law_keeps_the_work_per_volume_on_every_mesh():
+    """The edge traction falls to zero over cutting_release_m metres whatever the spacing, with
+    a peak force 2 sigma_c s^3 / L: the work per point over its volume s^3 is sigma_c (up to
+    the elastic part before the peak) on this mesh and on one twice as fine; a longer release
+    cuts fewer points over the same travel."""
     s1, m1, _ = _block(t_end=0.3)
-    s4, m4, _ = _block(t_end=0.3, release=4.0)
+    s4, m4, _ = _block(t_end=0.3, release=0.52e-3)
     spacing = np.cbrt(m1.volume[m1.cpt_elem]) / 3
-    np.testing.assert_allclose(m1.cpt_release, spacing)
-    np.testing.assert_allclose(m4.cpt_release, 4.0 * spacing)
-    np.testing.assert_allclose(m4.cpt_cap, m1.cpt_cap)  # same strength
+    sigma_c = m1.material.edge_strength_pa
+    np.testing.assert_allclose(m1.cpt_release, 0.13e-3)
+    np.testing.assert_allclose(m4.cpt_release, 0.52e-3)
+    for m in (m1, m4):
+        d_c = m.cpt_cap / m.cpt_k
+        work = 0.5 * m.cpt_cap * (d_c + m.cpt_release)
+        np.testing.assert_allclose(work / spacing ** 3 / (1 + d_c / m.cpt_release), sigma_c,
+                                   rtol=1e-12)
+    np.testing.assert_allclose(m4.cpt_cap, m1.cpt_cap / 4.0)
     assert s4.cpt_cut.sum() < s1.cpt_cut.sum()
     assert s4.cpt_gmax.max() > m4.cpt_cap.max() / m4.cpt_k  # engaged past the peak
+    # six points per edge instead of three: spacing halved, peak force 1/8, same release
+    _, m6, _ = _block(t_end=0.0, points=6)
+    np.testing.assert_allclose(m6.cpt_release, 0.13e-3)
+    np.testing.assert_allclose(np.sort(m6.cpt_cap)[::8], np.sort(m1.cpt_cap) / 8.0, rtol=1e-12)
 
 
 def test_without_failure_stress_nothing_is_cut():

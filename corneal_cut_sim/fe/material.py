@@ -53,12 +53,14 @@ class CorneaMaterial:
     equivalent_strain: 'paper' (Eq. 3 as printed) or 'von_mises'. fracture_energy_j_m2: energy
     per unit cut area released while an element that reached A softens to deletion (crack-band
     regularisation); 0 deletes at once, as in the paper's Eq. 4. cutting_stress_pa: the
-    strength of the tissue against the blade's edges (Pa; Eq. 4 on the edge traction of embedded
-    contact points, see fe.model.Loads); 0 = the same as A. cutting_release_spacings: the
-    distance over which a point's edge traction falls from sigma_c to zero once it is cut, in
-    point spacings (a regularisation: the work per unit volume swept by the edge, ~ sigma_c x
-    this / 2, does not depend on the spacing; a longer release makes the cut front advance
-    smoothly instead of in stick-slip bursts). puncture_length_m: radius (m) of the nonlocal
+    tissue's resistance to the blade's edges: the work (J/m^3 = Pa) the edges do per unit
+    volume of tissue they cut through (Eq. 4 on the edge traction of embedded contact points,
+    see fe.model.Loads); 0 = the same as A. cutting_release_m: the edge's penetration (m) over
+    which a point's traction falls from its peak to zero once it is cut (the cohesive process
+    zone). The two fix the cohesive law of a point of spacing s: peak force
+    2 cutting_stress_pa s^3 / cutting_release_m, so that the work per unit volume and the
+    length of the process zone are the same on every mesh (a release longer than the spacing
+    makes the cut front advance smoothly instead of in stick-slip bursts). puncture_length_m: radius (m) of the nonlocal
     average of the von Mises stress that the puncture (A) is checked on, where the blade meets
     embedded points: the singular stress under a sharp tip, taken element by element, reaches
     A sooner the finer the mesh; its average over a fixed material volume does not (nonlocal
@@ -73,7 +75,7 @@ class CorneaMaterial:
     equivalent_strain: str = "paper"
     fracture_energy_j_m2: float = 0.0
     cutting_stress_pa: float = 0.0
-    cutting_release_spacings: float = 6.0
+    cutting_release_m: float = 0.65e-3
     puncture_length_m: float = 0.0
     visco_g: float = 0.0
     visco_tau_s: float = 0.0
@@ -94,10 +96,10 @@ class CorneaMaterial:
         c = self.cutting_stress_pa
         if not (isinstance(c, (int, float)) and not math.isnan(c) and c >= 0):
             raise FEInputError(f"material constant cutting_stress_pa must be >= 0, got {c!r}")
-        r = self.cutting_release_spacings
+        r = self.cutting_release_m
         if not (isinstance(r, (int, float)) and math.isfinite(r) and r > 0):
-            raise FEInputError("material constant cutting_release_spacings must be a positive "
-                               f"number, got {r!r}")
+            raise FEInputError("material constant cutting_release_m must be a positive length "
+                               f"(m), got {r!r}")
         r = self.puncture_length_m
         if not (isinstance(r, (int, float)) and math.isfinite(r) and r >= 0):
             raise FEInputError("material constant puncture_length_m must be a number >= 0 (m), "
@@ -112,7 +114,7 @@ class CorneaMaterial:
 
     @property
     def edge_strength_pa(self):
-        """Strength against the blade's edges (Pa): cutting_stress_pa, or A if that is 0."""
+        """Resistance to the blade's edges (J/m^3 = Pa): cutting_stress_pa, or A if that is 0."""
         return self.cutting_stress_pa or self.failure_stress_pa
 
     @property

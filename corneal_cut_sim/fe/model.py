@@ -48,9 +48,10 @@ class Loads:
     there). With such points Eq. 4 acts on them instead of deleting elements: once the von
     Mises stress averaged over the material's puncture_length_m around an element carrying
     points reaches A (the tissue is breached, kernels.check_breach), a point pushed by a
-    cutting plane is cut when its force reaches sigma_c (V_e^(1/3) / m)^2, sigma_c the
-    material's edge strength, and released over the material's cutting_release_spacings point
-    spacings; elements lose stiffness in proportion to their cut points
+    cutting plane follows a cohesive law of peak force 2 sigma_c s^3 / L (s = V_e^(1/3) / m its
+    spacing, sigma_c the material's edge resistance, J/m^3) released over L, the material's
+    cutting_release_m, and is then cut (work sigma_c s^3 per point: the same per unit volume on
+    every mesh); elements lose stiffness in proportion to their cut points
     (kernels.add_embedded_contact).
     """
 
@@ -246,8 +247,10 @@ def build_model(mesh, material, loads=None, rule="reduced", hourglass=0.05,
         mesh, loads, material, volume)
     cpt_elem, cpt_n, spacing, cpt_k, cpt_node_k = _embedded_points(mesh, loads, contact_nodes,
                                                                    k_pen, volume)
-    cpt_cap = material.edge_strength_pa * spacing ** 2
-    cpt_release = material.cutting_release_spacings * spacing  # the cohesive law's release (m)
+    # cohesive law of each point: released over a fixed length, peak force such that the work
+    # per point is sigma_c s^3 (per unit volume: the same on every mesh)
+    cpt_release = np.full(spacing.shape, material.cutting_release_m)
+    cpt_cap = 2.0 * material.edge_strength_pa * spacing ** 3 / material.cutting_release_m
     # a dof named twice keeps its last definition
     _, last = np.unique(bc_dofs[::-1], return_index=True)
     keep = np.sort(bc_dofs.size - 1 - last)
