@@ -75,7 +75,7 @@ class CorneaMaterial:
     equivalent_strain: str = "paper"
     fracture_energy_j_m2: float = 0.0
     cutting_stress_pa: float = 0.0
-    cutting_release_m: float = 0.65e-3
+    cutting_release_m: float = 1.0e-3
     puncture_length_m: float = 0.0
     visco_g: float = 0.0
     visco_tau_s: float = 0.0
