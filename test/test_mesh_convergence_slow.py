@@ -19,9 +19,6 @@ pytestmark = pytest.mark.skipif(os.environ.get("CORNEAL_CUT_SIM_SLOW") != "1",
                                 reason="slow (one refined-mesh run): set CORNEAL_CUT_SIM_SLOW=1")
 
 
-@pytest.mark.xfail(strict=False, reason="measured 2026-12-15: cutting force 15 %, peak 14 % apart; "
-                   "the edge release is 6 point spacings, so the rise after the puncture is "
-                   "twice as long on the realtime mesh (README, numerical checks)")
 def test_realtime_within_10_percent_of_refined():
     base = replace(load_insertion_config(), travel_m=1.9e-3, hold_s=0.0)
     feats = {m: features_of(Insertion(replace(base, mesh=m)).run())

@@ -60,11 +60,12 @@ class CorneaMaterial:
     zone). The two fix the cohesive law of a point of spacing s: peak force
     2 cutting_stress_pa s^3 / cutting_release_m, so that the work per unit volume and the
     length of the process zone are the same on every mesh (a release longer than the spacing
-    makes the cut front advance smoothly instead of in stick-slip bursts). puncture_length_m: radius (m) of the nonlocal
-    average of the von Mises stress that the puncture (A) is checked on, where the blade meets
-    embedded points: the singular stress under a sharp tip, taken element by element, reaches
-    A sooner the finer the mesh; its average over a fixed material volume does not (nonlocal
-    regularisation); 0 = each element's own stress.
+    makes the cut front advance smoothly instead of in stick-slip bursts).
+    puncture_length_m: radius (m) of the nonlocal average of the von Mises stress that the
+    puncture (A) is checked on, where the blade meets embedded points: the singular stress
+    under a sharp tip, taken element by element, reaches A sooner the finer the mesh; its
+    average over a fixed material volume does not (nonlocal regularisation); 0 = each
+    element's own stress.
     """
 
     a_pa: float = 0.22e6
