@@ -14,6 +14,7 @@
     material.b: 32.88                     # Eq. 1 exponent b (-)
     material.failure_stress_pa: 0.0       # Eq. 4 failure stress A (Pa), puncture; 0 = library's
     material.cutting_stress_pa: 0.0       # edge resistance (J/m^3); 0 = config/calibration.yaml
+    material.cutting_rise_m: 0.0          # edge traction's rise (m); 0 = library's
     material.cutting_release_m: 0.0       # edge traction's release (m); 0 = library's
     material.puncture_length_m: 0.0       # nonlocal radius of the puncture check (m); 0 = library's
     material.poisson: 0.49                # small-strain Poisson's ratio (-)

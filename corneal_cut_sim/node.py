@@ -84,6 +84,8 @@ PARAMETERS = {
     "material.puncture_length_m": (0.0, "radius of the nonlocal stress average the puncture "
                                          "(A) is checked on (m); 0 = the library's",
                                    (0.0, 0.01), True),
+    "material.cutting_rise_m": (0.0, "rise of the edge traction to its peak (m); 0 = the "
+                                      "library's", (0.0, 0.01), True),
     "material.cutting_release_m": (0.0, "release of the edge traction after its peak (m); "
                                          "0 = the library's", (0.0, 0.01), True),
     "material.poisson": (0.49, "small-strain Poisson's ratio (-)", (0.0, 0.4999), True),
@@ -150,7 +152,7 @@ class _Snapshot:
 
 
 #: material parameters whose 0 means "the library's value" (calibrated or configured)
-_LIBRARY_DEFAULT_IF_ZERO = ("failure_stress_pa", "cutting_stress_pa", "cutting_release_m",
+_LIBRARY_DEFAULT_IF_ZERO = ("failure_stress_pa", "cutting_stress_pa", "cutting_rise_m", "cutting_release_m",
                             "puncture_length_m")
 
 

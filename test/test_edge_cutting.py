@@ -13,7 +13,7 @@ ROT = np.column_stack([(0.0, 0.0, -1.0), (1.0, 0.0, 0.0), (0.0, -1.0, 0.0)])
 V = 2e-3  # m/s
 
 
-def _block(failure_stress=1e6, points=3, t_end=0.3, every=0.005, release=0.13e-3):
+def _block(failure_stress=1e6, points=3, t_end=0.3, every=0.005, release=0.13e-3, rise=0.0):
     mesh = box_mesh(10, 3, 4, (5e-3, 1.5e-3, 1e-3), origin=(-2.5e-3, -0.75e-3, -1e-3))
     mesh.elem_sets = {"band": np.arange(mesh.n_elems)}
     mesh.node_sets["none"] = np.zeros(0, np.int64)
@@ -24,7 +24,8 @@ def _block(failure_stress=1e6, points=3, t_end=0.3, every=0.005, release=0.13e-3
                   contact_points_per_edge=points,
                   bodies=[RigidBody(list(zip(pts, nrm)), (0.0, 0.0, -V), tip0,
                                     cutting_planes=k.cutting_planes)])
-    mat = CorneaMaterial(failure_stress_pa=failure_stress, cutting_release_m=release)
+    mat = CorneaMaterial(failure_stress_pa=failure_stress, cutting_release_m=release,
+                         cutting_rise_m=rise)
     model = build_model(mesh, mat, loads, mass_scale_factor=1e4)
     s = ExplicitSolver(model, damping=1e3)
     forces = []
@@ -65,28 +66,49 @@ def test_blade_cuts_points_in_its_path_with_a_continuous_force():
 
 
 def test_cohesive_law_keeps_the_work_per_volume_on_every_mesh():
-    """The edge traction falls to zero over cutting_release_m metres whatever the spacing, with
-    a peak force 2 sigma_c s^3 / L: the work per point over its volume s^3 is sigma_c (up to
-    the elastic part before the peak) on this mesh and on one twice as fine; a longer release
-    cuts fewer points over the same travel."""
+    """The edge traction rises over cutting_rise_m and falls to zero over a further
+    cutting_release_m metres whatever the spacing, with a peak force 2 sigma_c s^3 / (r + L):
+    the work per point over its volume s^3 is sigma_c (exactly with a rise, up to the elastic
+    part at the contact stiffness without one) on this mesh and on one twice as fine; a longer
+    release cuts fewer points over the same travel."""
     s1, m1, _ = _block(t_end=0.3)
     s4, m4, _ = _block(t_end=0.3, release=0.52e-3)
     spacing = np.cbrt(m1.volume[m1.cpt_elem]) / 3
     sigma_c = m1.material.edge_strength_pa
-    np.testing.assert_allclose(m1.cpt_release, 0.13e-3)
-    np.testing.assert_allclose(m4.cpt_release, 0.52e-3)
-    for m in (m1, m4):
-        d_c = m.cpt_cap / m.cpt_k
-        work = 0.5 * m.cpt_cap * (d_c + m.cpt_release)
-        np.testing.assert_allclose(work / spacing ** 3 / (1 + d_c / m.cpt_release), sigma_c,
-                                   rtol=1e-12)
+    for m, release in ((m1, 0.13e-3), (m4, 0.52e-3)):
+        d_c = m.cpt_cap / m.cpt_k  # no rise: the peak at the contact stiffness
+        np.testing.assert_allclose(m.cpt_law[:, 0], d_c)
+        np.testing.assert_allclose(m.cpt_law[:, 1], d_c + release)
+        work = 0.5 * m.cpt_cap * m.cpt_law[:, 1]
+        np.testing.assert_allclose(work / spacing ** 3 / (1 + d_c / release), sigma_c, rtol=1e-12)
     np.testing.assert_allclose(m4.cpt_cap, m1.cpt_cap / 4.0)
     assert s4.cpt_cut.sum() < s1.cpt_cut.sum()
-    assert s4.cpt_gmax.max() > m4.cpt_cap.max() / m4.cpt_k  # engaged past the peak
-    # six points per edge instead of three: spacing halved, peak force 1/8, same release
+    assert s4.cpt_gmax.max() > m4.cpt_law[:, 0].max()  # engaged past the peak
+    # with a rise: the peak at the rise, the work exactly sigma_c s^3, on 3 and 6 points per edge
+    for points in (3, 6):
+        _, m, _ = _block(t_end=0.0, points=points, rise=0.05e-3)
+        s_p = np.cbrt(m.volume[m.cpt_elem]) / points
+        np.testing.assert_allclose(m.cpt_law, np.broadcast_to([0.05e-3, 0.18e-3], m.cpt_law.shape))
+        np.testing.assert_allclose(0.5 * m.cpt_cap * m.cpt_law[:, 1] / s_p ** 3, sigma_c,
+                                   rtol=1e-12)
+    # six points per edge instead of three: spacing halved, peak force 1/8, same lengths
     _, m6, _ = _block(t_end=0.0, points=6)
-    np.testing.assert_allclose(m6.cpt_release, 0.13e-3)
+    np.testing.assert_allclose(m6.cpt_law[:, 1] - m6.cpt_law[:, 0], 0.13e-3)
     np.testing.assert_allclose(np.sort(m6.cpt_cap)[::8], np.sort(m1.cpt_cap) / 8.0, rtol=1e-12)
+
+
+def test_gradual_rise_spreads_a_point_engagement():
+    """With a rise the edge force after the puncture grows more gradually: the largest change
+    between 5 ms samples, from the sample after the puncture's drop on, is less than half of
+    that without one (measured 0.040 N without, 0.008 N with a 0.05 mm rise)."""
+    jumps = []
+    for rise in (0.0, 0.05e-3):
+        _, _, w = _block(t_end=0.3, rise=rise)
+        fz = w[:, 2]
+        after = int(np.argmax(fz)) + 2  # past the peak and the drop that follows it
+        assert fz[after:].min() > 0.0  # still cutting
+        jumps.append(np.abs(np.diff(fz[after:])).max())
+    assert jumps[1] < 0.5 * jumps[0], jumps
 
 
 def test_without_failure_stress_nothing_is_cut():

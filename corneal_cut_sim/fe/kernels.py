@@ -375,7 +375,7 @@ def check_breach(sig_vm, centres, centroid, volume, radius, fail_stress, clock):
 
 @njit(cache=True)
 def add_embedded_contact(x, v, mass, t, conn, alive, dmg, cpt_elem, cpt_n, cpt_cap,
-                         cpt_release, k_pt, node_k, n_per_elem, body_ptr, plane_p,
+                         cpt_law, k_pt, node_k, n_per_elem, body_ptr, plane_p,
                          plane_n, plane_cuts, body_v, body_ref, mu, v_eps, cpt_cut, cpt_gmax,
                          elem_ncut, clock, f_ext, body_wrench):
     """Penalty contact of material points embedded in elements with the rigid convex bodies,
@@ -385,10 +385,9 @@ def add_embedded_contact(x, v, mass, t, conn, alive, dmg, cpt_elem, cpt_n, cpt_c
     sum_a N_a x_a, and its contact force (the law of :func:`add_rigid_contact`, stiffness k_pt
     N/m) is spread to the element's nodes by the same N_a. Cutting: once the tissue is breached
     (clock[CK_BREACHED] = 1, set by :func:`check_breach`), a point pushed by a cutting plane
-    (plane_cuts[j] = 1) follows a triangular cohesive law in its penetration g: k_pt g up to
-    cpt_cap[p] = sigma_c s_p^2 N (the edge strength on the point's tributary area, s_p its
-    spacing), then down to zero over a further cpt_release[p] m (a few spacings: the release
-    length), unloading along the secant (cpt_gmax (np,) holds the largest g);
+    (plane_cuts[j] = 1) follows a triangular cohesive law in its penetration g: up to
+    cpt_cap[p] N at g = cpt_law[p, 0] m (the rise), then down to zero at g = cpt_law[p, 1] m (the
+    release), unloading along the secant (cpt_gmax (np,) holds the largest g);
     once engaged a point stays on its cutting plane (the blade's faces cannot push it aside).
     At zero it is cut: it carries nothing more and its element's damage becomes
     elem_ncut / n_per_elem (stiffness removed in proportion, deleted when all are cut).
@@ -424,12 +423,12 @@ def add_embedded_contact(x, v, mass, t, conn, alive, dmg, cpt_elem, cpt_n, cpt_c
                     continue
             fn = -k_pt * g_best
             if breached and plane_cuts[j_best] != 0:
-                # triangular cohesive law: k_pt g up to the cap at d_c, then down to zero over
-                # the release length; unloading along the secant; cut at d_c + release
+                # triangular cohesive law: up to the cap at d_c, then down to zero at d_u;
+                # unloading along the secant; cut at d_u
                 pen = -g_best
                 cap = cpt_cap[p]
-                d_c = cap / k_pt
-                d_u = d_c + cpt_release[p]
+                d_c = cpt_law[p, 0]
+                d_u = cpt_law[p, 1]
                 gm = max(cpt_gmax[p], pen)
                 cpt_gmax[p] = gm
                 if gm >= d_u:
@@ -437,7 +436,7 @@ def add_embedded_contact(x, v, mass, t, conn, alive, dmg, cpt_elem, cpt_n, cpt_c
                     elem_ncut[e] += 1
                     dmg[e] = max(dmg[e], min(1.0, elem_ncut[e] / n_per_elem))
                     break
-                env = k_pt * gm if gm <= d_c else cap * (d_u - gm) / (d_u - d_c)
+                env = cap * gm / d_c if gm <= d_c else cap * (d_u - gm) / (d_u - d_c)
                 fn = env * pen / gm
             r0, r1, r2 = -body_v[b, 0], -body_v[b, 1], -body_v[b, 2]
             if mu > 0.0:

@@ -55,12 +55,13 @@ class CorneaMaterial:
     regularisation); 0 deletes at once, as in the paper's Eq. 4. cutting_stress_pa: the
     tissue's resistance to the blade's edges: the work (J/m^3 = Pa) the edges do per unit
     volume of tissue they cut through (Eq. 4 on the edge traction of embedded contact points,
-    see fe.model.Loads); 0 = the same as A. cutting_release_m: the edge's penetration (m) over
-    which a point's traction falls from its peak to zero once it is cut (the cohesive process
-    zone). The two fix the cohesive law of a point of spacing s: peak force
-    2 cutting_stress_pa s^3 / cutting_release_m, so that the work per unit volume and the
-    length of the process zone are the same on every mesh (a release longer than the spacing
-    makes the cut front advance smoothly instead of in stick-slip bursts).
+    see fe.model.Loads); 0 = the same as A. cutting_rise_m: the edge's penetration (m) over
+    which a point's traction rises to its peak (0: at once, at the contact stiffness);
+    cutting_release_m: the further penetration (m) over which it falls back to zero, when the
+    point is cut (the cohesive process zone). They fix the cohesive law of a point of spacing
+    s: peak force 2 cutting_stress_pa s^3 / (rise + release), so that the work per unit volume
+    and the lengths of the law are the same on every mesh (a gradual rise and a release longer
+    than the spacing make the cut front advance smoothly instead of in stick-slip bursts).
     puncture_length_m: radius (m) of the nonlocal average of the von Mises stress that the
     puncture (A) is checked on, where the blade meets embedded points: the singular stress
     under a sharp tip, taken element by element, reaches A sooner the finer the mesh; its
@@ -76,6 +77,7 @@ class CorneaMaterial:
     equivalent_strain: str = "paper"
     fracture_energy_j_m2: float = 0.0
     cutting_stress_pa: float = 0.0
+    cutting_rise_m: float = 0.0
     cutting_release_m: float = 1.0e-3
     puncture_length_m: float = 0.0
     visco_g: float = 0.0
@@ -101,6 +103,10 @@ class CorneaMaterial:
         if not (isinstance(r, (int, float)) and math.isfinite(r) and r > 0):
             raise FEInputError("material constant cutting_release_m must be a positive length "
                                f"(m), got {r!r}")
+        r = self.cutting_rise_m
+        if not (isinstance(r, (int, float)) and math.isfinite(r) and r >= 0):
+            raise FEInputError("material constant cutting_rise_m must be a length >= 0 (m), "
+                               f"got {r!r}")
         r = self.puncture_length_m
         if not (isinstance(r, (int, float)) and math.isfinite(r) and r >= 0):
             raise FEInputError("material constant puncture_length_m must be a number >= 0 (m), "

@@ -48,10 +48,10 @@ class Loads:
     there). With such points Eq. 4 acts on them instead of deleting elements: once the von
     Mises stress averaged over the material's puncture_length_m around an element carrying
     points reaches A (the tissue is breached, kernels.check_breach), a point pushed by a
-    cutting plane follows a cohesive law of peak force 2 sigma_c s^3 / L (s = V_e^(1/3) / m its
-    spacing, sigma_c the material's edge resistance, J/m^3) released over L, the material's
-    cutting_release_m, and is then cut (work sigma_c s^3 per point: the same per unit volume on
-    every mesh); elements lose stiffness in proportion to their cut points
+    cutting plane follows a cohesive law of peak force 2 sigma_c s^3 / (r + L) (s = V_e^(1/3) / m
+    its spacing, sigma_c the material's edge resistance, J/m^3), reached over r, the material's
+    cutting_rise_m, and released over L, its cutting_release_m; then it is cut (work sigma_c s^3
+    per point: the same per unit volume on every mesh); elements lose stiffness in proportion to their cut points
     (kernels.add_embedded_contact).
     """
 
@@ -113,7 +113,7 @@ class Model:
     cpt_elem: np.ndarray = None
     cpt_n: np.ndarray = None
     cpt_cap: np.ndarray = None
-    cpt_release: np.ndarray = None
+    cpt_law: np.ndarray = None
     cpt_k: float = 0.0
     cpt_node_k: np.ndarray = None
     cpt_per_elem: int = 1
@@ -247,10 +247,12 @@ def build_model(mesh, material, loads=None, rule="reduced", hourglass=0.05,
         mesh, loads, material, volume)
     cpt_elem, cpt_n, spacing, cpt_k, cpt_node_k = _embedded_points(mesh, loads, contact_nodes,
                                                                    k_pen, volume)
-    # cohesive law of each point: released over a fixed length, peak force such that the work
-    # per point is sigma_c s^3 (per unit volume: the same on every mesh)
-    cpt_release = np.full(spacing.shape, material.cutting_release_m)
-    cpt_cap = 2.0 * material.edge_strength_pa * spacing ** 3 / material.cutting_release_m
+    # cohesive law of each point: rise and release over fixed lengths, peak force such that the
+    # work per point is sigma_c s^3 (per unit volume: the same on every mesh)
+    rise, release = material.cutting_rise_m, material.cutting_release_m
+    cpt_cap = 2.0 * material.edge_strength_pa * spacing ** 3 / (rise + release)
+    d_peak = np.maximum(rise, cpt_cap / cpt_k) if cpt_k > 0 else np.full(spacing.shape, rise)
+    cpt_law = np.ascontiguousarray(np.column_stack([d_peak, d_peak + release]))
     # a dof named twice keeps its last definition
     _, last = np.unique(bc_dofs[::-1], return_index=True)
     keep = np.sort(bc_dofs.size - 1 - last)
@@ -264,7 +266,7 @@ def build_model(mesh, material, loads=None, rule="reduced", hourglass=0.05,
                  contact_nodes=contact_nodes, body_ptr=body_ptr,
                  plane_p=plane_p, plane_n=plane_n, body_v=body_v, body_ref=body_ref,
                  contact_stiffness=k_pen, cpt_elem=cpt_elem, cpt_n=cpt_n, cpt_cap=cpt_cap,
-                 cpt_release=cpt_release, cpt_k=cpt_k, cpt_node_k=cpt_node_k,
+                 cpt_law=cpt_law, cpt_k=cpt_k, cpt_node_k=cpt_node_k,
                  cpt_per_elem=int(loads.contact_points_per_edge) ** 3,
                  plane_cuts=plane_cuts, breach_centres=np.unique(cpt_elem),
                  centroid=np.ascontiguousarray(coords.mean(axis=1)),

@@ -102,7 +102,7 @@ class ExplicitSolver:
             m.facet_p, m.f_nodal, m.load_t, m.load_v, m.bc_dofs, m.bc_vals, m.bc_t, m.bc_v,
             m.contact_nodes, m.body_ptr, self.plane_p, self.plane_n, self.body_v, self.body_ref,
             m.contact_stiffness, m.friction, m.friction_v_eps, m.cpt_elem, m.cpt_n, m.cpt_cap,
-            m.cpt_release, m.cpt_k, m.cpt_node_k, m.cpt_per_elem, m.plane_cuts,
+            m.cpt_law, m.cpt_k, m.cpt_node_k, m.cpt_per_elem, m.plane_cuts,
             m.breach_centres, m.centroid, m.volume, m.material.puncture_length_m, m.params,
             m.material.failure_stress_pa, self.damping, self.adaptive_dr, self.dt_max,
             self.dt_fixed, self.safety,

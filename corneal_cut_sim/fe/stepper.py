@@ -100,7 +100,7 @@ def _external_nodal(f_nodal, lam, f_int, f_int_prev, f_ext):
 def advance(X, conn, dndx, wdet, gamma, hg_scale, char_len, rho_e, elem_mass, node_ptr,
             node_elem, node_local, facets, facet_elem, facet_p, f_nodal, load_t, load_v,
             bc_dofs, bc_vals, bc_t, bc_v, contact_nodes, body_ptr, plane_p, plane_n, body_v,
-            body_ref, k_pen, mu, v_eps, cpt_elem, cpt_n, cpt_cap, cpt_release, cpt_k, cpt_node_k,
+            body_ref, k_pen, mu, v_eps, cpt_elem, cpt_n, cpt_cap, cpt_law, cpt_k, cpt_node_k,
             cpt_per_elem, plane_cuts, breach_centres, centroid, volume, breach_radius, params,
             fail_stress,
             damping, adaptive_dr, dt_max, dt_fixed, safety,
@@ -144,7 +144,7 @@ def advance(X, conn, dndx, wdet, gamma, hg_scale, char_len, rho_e, elem_mass, no
             check_breach(sig_vm, breach_centres, centroid, volume, breach_radius, fail_stress,
                          clock)
             dt_contact = min(dt_contact, add_embedded_contact(
-                x, v, mass, t, conn, alive, dmg, cpt_elem, cpt_n, cpt_cap, cpt_release, cpt_k,
+                x, v, mass, t, conn, alive, dmg, cpt_elem, cpt_n, cpt_cap, cpt_law, cpt_k,
                 cpt_node_k, cpt_per_elem, body_ptr, plane_p, plane_n, plane_cuts,
                 body_v, body_ref, mu, v_eps, cpt_cut, cpt_gmax, elem_ncut, clock, f_ext,
                 body_wrench))
