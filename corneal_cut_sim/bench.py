@@ -124,7 +124,7 @@ def main_json(report):
 
 
 # -- rerun recording cost (`bench --rerun`) -------------------------------------------------
-#: a 2 mm/s run of the default scenario: (approach 0.2 + travel 3.5) mm / 2 mm/s + 0.2 s hold
+#: a 2 mm/s run of the default scenario: (approach + travel) / 2 mm/s + the hold (s)
 def _full_run_s():
     from corneal_cut_sim.scenario.insertion import InsertionConfig
     c = InsertionConfig()

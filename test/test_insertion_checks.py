@@ -41,8 +41,6 @@ def test_quasi_static_before_puncture_and_finite(baseline):
     assert ratio < QUASI_STATIC_MAX, ratio
 
 
-@pytest.mark.xfail(strict=False, reason="measured 2026-12-15 (session 4): 0.0235 N at 2 mm/s, "
-                   "a rise at 1.01 mm that recurs at every IOP; 0.013-0.015 N at 1 mm/s")
 def test_no_chatter_in_the_cutting_phase(baseline):
     """No single-sample change of the 200 Hz axial force above 0.02 N from Q to full width."""
     rows, _ = baseline

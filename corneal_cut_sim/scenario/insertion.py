@@ -48,7 +48,7 @@ class InsertionConfig:
     entry_x_m: float = -3e-3
     angle_deg: float = 90.0
     approach_m: float = 0.2e-3
-    travel_m: float = 3.5e-3
+    travel_m: float = 4.0e-3
     hold_s: float = 0.2
     sample_rate_hz: float = 200.0
     mass_scale_factor: float = 1e4
