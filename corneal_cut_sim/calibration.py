@@ -58,7 +58,7 @@ def _residuals(base_cfg, material, travel_m, conditions, feature, progress=None,
 
 def plateau_residuals(base_cfg, cutting_stress_pa, conditions, progress=None,
                       on_sample_factory=None):
-    """Simulated minus paper cutting force (N) per condition for one edge strength (Pa)."""
+    """Simulated minus paper cutting force (N) per condition for one edge resistance sigma_c (J/m^3)."""
     mat = replace(base_cfg.material, cutting_stress_pa=float(cutting_stress_pa))
     # the cutting force ends at full width: the run need not go further (it is causal)
     travel = load_paper_targets()["r_insertion_m"] + FIT_MARGIN_M
@@ -134,7 +134,7 @@ def calibrate(base_cfg, max_evaluations=6, xtol=0.01, progress=None, log=None,
     s_fit, res_s, ok_s = _secant_fit(
         lambda a, k: plateau_residuals(cfg, a, conditions, progress,
                                        _eval_recordings(recordings, k)),
-        cfg.material.edge_strength_pa, conditions, "sigma_c", max_evaluations, xtol, log, history)
+        cfg.material.edge_resistance_pa, conditions, "sigma_c", max_evaluations, xtol, log, history)
     return {"failure_stress_pa": float(a_fit), "cutting_stress_pa": s_fit,
             "rms_error_n": float(np.sqrt(np.mean(np.square(res_s)))),
             "rms_peak_error_n": float(np.sqrt(np.mean(np.square(res_a)))),

@@ -175,7 +175,7 @@ def cmd_validate(args):
     table += checks
     header = (f"Mesh `{cfg.mesh}`{' (half model)' if cfg.half else ''}, failure stress A = "
               f"{cfg.material.failure_stress_pa / 1e6:.4g} MPa, edge resistance sigma_c = "
-              f"{cfg.material.edge_strength_pa / 1e6:.4g} MPa, mass scaling "
+              f"{cfg.material.edge_resistance_pa / 1e6:.4g} MPa, mass scaling "
               f"{cfg.mass_scale_factor:g}, {len(results)} runs.")
     V.write_outputs(args.out, table, feats, header)
     for absc in ("insertion", "time"):
@@ -268,7 +268,7 @@ def build_parser():
                     help="also: mass scaling halved and the refined mesh at 2 mm/s, 15 mmHg")
     add_rerun_args(va)  # --rerun FOLDER or FILE.rrd: one recording per run
     va.set_defaults(func=cmd_validate)
-    ca = sub.add_parser("calibrate", help="fit A and the edge strength on the paper's 2 mm/s values")
+    ca = sub.add_parser("calibrate", help="fit A and the edge resistance on the paper's 2 mm/s values")
     ca.add_argument("--mesh", default="realtime", help="mesh preset: realtime or paper")
     ca.add_argument("--config", default=None, help="scenario YAML (SI units)")
     ca.add_argument("--out", default=None, help="calibration YAML (default config/calibration.yaml)")

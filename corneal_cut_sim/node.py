@@ -152,8 +152,8 @@ class _Snapshot:
 
 
 #: material parameters whose 0 means "the library's value" (calibrated or configured)
-_LIBRARY_DEFAULT_IF_ZERO = ("failure_stress_pa", "cutting_stress_pa", "cutting_rise_m", "cutting_release_m",
-                            "puncture_length_m")
+_LIBRARY_DEFAULT_IF_ZERO = ("failure_stress_pa", "cutting_stress_pa", "cutting_rise_m",
+                            "cutting_release_m", "puncture_length_m")
 
 
 def session_config(params):

@@ -48,5 +48,5 @@ def test_scenario_config_gets_a_finite_failure_stress():
     fitted = calibrated_strengths()
     a = fitted.get("failure_stress_pa", PROVISIONAL_FAILURE_STRESS_PA)
     assert cfg.material.failure_stress_pa == a
-    assert cfg.material.edge_strength_pa == fitted.get("cutting_stress_pa", a)
+    assert cfg.material.edge_resistance_pa == fitted.get("cutting_stress_pa", a)
     assert cfg.material.a_pa == 0.22e6

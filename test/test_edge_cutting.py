@@ -74,7 +74,7 @@ def test_cohesive_law_keeps_the_work_per_volume_on_every_mesh():
     s1, m1, _ = _block(t_end=0.3)
     s4, m4, _ = _block(t_end=0.3, release=0.52e-3)
     spacing = np.cbrt(m1.volume[m1.cpt_elem]) / 3
-    sigma_c = m1.material.edge_strength_pa
+    sigma_c = m1.material.edge_resistance_pa
     for m, release in ((m1, 0.13e-3), (m4, 0.52e-3)):
         d_c = m.cpt_cap / m.cpt_k  # no rise: the peak at the contact stiffness
         np.testing.assert_allclose(m.cpt_law[:, 0], d_c)

@@ -120,7 +120,7 @@ class CorneaMaterial:
             raise FEInputError("viscoelastic terms are not switched on in this version of the core")
 
     @property
-    def edge_strength_pa(self):
+    def edge_resistance_pa(self):
         """Resistance to the blade's edges (J/m^3 = Pa): cutting_stress_pa, or A if that is 0."""
         return self.cutting_stress_pa or self.failure_stress_pa
 

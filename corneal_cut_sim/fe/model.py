@@ -51,8 +51,8 @@ class Loads:
     cutting plane follows a cohesive law of peak force 2 sigma_c s^3 / (r + L) (s = V_e^(1/3) / m
     its spacing, sigma_c the material's edge resistance, J/m^3), reached over r, the material's
     cutting_rise_m, and released over L, its cutting_release_m; then it is cut (work sigma_c s^3
-    per point: the same per unit volume on every mesh); elements lose stiffness in proportion to their cut points
-    (kernels.add_embedded_contact).
+    per point: the same per unit volume on every mesh); elements lose stiffness in proportion
+    to their cut points (kernels.add_embedded_contact).
     """
 
     pressures: list = field(default_factory=list)
@@ -250,7 +250,7 @@ def build_model(mesh, material, loads=None, rule="reduced", hourglass=0.05,
     # cohesive law of each point: rise and release over fixed lengths, peak force such that the
     # work per point is sigma_c s^3 (per unit volume: the same on every mesh)
     rise, release = material.cutting_rise_m, material.cutting_release_m
-    cpt_cap = 2.0 * material.edge_strength_pa * spacing ** 3 / (rise + release)
+    cpt_cap = 2.0 * material.edge_resistance_pa * spacing ** 3 / (rise + release)
     d_peak = np.maximum(rise, cpt_cap / cpt_k) if cpt_k > 0 else np.full(spacing.shape, rise)
     cpt_law = np.ascontiguousarray(np.column_stack([d_peak, d_peak + release]))
     # a dof named twice keeps its last definition

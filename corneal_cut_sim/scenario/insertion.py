@@ -26,7 +26,7 @@ from corneal_cut_sim.scenario.session import CuttingSession
 from corneal_cut_sim.units import PA_PER_MMHG, mmhg_to_pa, pa_to_mmhg
 
 #: Eq. 4 failure stress A (puncture): provisional, the paper states neither A nor a puncture
-#: force; `calibrate` fits the edge strength instead (the paper's cutting forces)
+#: force; `calibrate` fits the edge resistance instead (the paper's cutting forces)
 PROVISIONAL_FAILURE_STRESS_PA = 1.0e6
 
 CSV_HEADER = ("time_s,insertion_m,force_x_n,force_y_n,force_z_n,torque_x_nm,torque_y_nm,"
