@@ -58,7 +58,8 @@ def _residuals(base_cfg, material, travel_m, conditions, feature, progress=None,
 
 def plateau_residuals(base_cfg, cutting_stress_pa, conditions, progress=None,
                       on_sample_factory=None):
-    """Simulated minus paper cutting force (N) per condition for one edge resistance sigma_c (J/m^3)."""
+    """Simulated minus paper cutting force (N) per condition for one edge resistance sigma_c
+    (J/m^3)."""
     mat = replace(base_cfg.material, cutting_stress_pa=float(cutting_stress_pa))
     # the cutting force ends at full width: the run need not go further (it is causal)
     travel = load_paper_targets()["r_insertion_m"] + FIT_MARGIN_M
@@ -119,9 +120,10 @@ def _secant_fit(residuals, x_start, conditions, name, max_evaluations, xtol, log
 def calibrate(base_cfg, max_evaluations=6, xtol=0.01, progress=None, log=None,
               recordings=None):
     """Fit A on the implied peaks (stage 1), then sigma_c on the cutting forces (stage 2),
-    each by :func:`_secant_fit` from the config's values, at most max_evaluations each. Returns {'failure_stress_pa', 'cutting_stress_pa',
-    'rms_error_n' (cutting force), 'rms_peak_error_n', 'evaluations': [(sigma_c, residuals)],
-    'peak_evaluations': [(A, residuals)], 'conditions', 'peak_conditions', 'converged'}.
+    each by :func:`_secant_fit` from the config's values, at most max_evaluations each.
+    Returns {'failure_stress_pa', 'cutting_stress_pa', 'rms_error_n' (cutting force),
+    'rms_peak_error_n', 'evaluations': [(sigma_c, residuals)], 'peak_evaluations': [(A,
+    residuals)], 'conditions', 'peak_conditions', 'converged'}.
     recordings: a recording.RunRecordings that gets one recording per run, named by stage and
     evaluation."""
     conditions, peaks, peak_hist = fit_conditions(), implied_peaks(), []

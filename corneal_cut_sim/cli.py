@@ -268,7 +268,8 @@ def build_parser():
                     help="also: mass scaling halved and the refined mesh at 2 mm/s, 15 mmHg")
     add_rerun_args(va)  # --rerun FOLDER or FILE.rrd: one recording per run
     va.set_defaults(func=cmd_validate)
-    ca = sub.add_parser("calibrate", help="fit A and the edge resistance on the paper's 2 mm/s values")
+    ca = sub.add_parser("calibrate",
+                        help="fit A and the edge resistance on the paper's 2 mm/s values")
     ca.add_argument("--mesh", default="realtime", help="mesh preset: realtime or paper")
     ca.add_argument("--config", default=None, help="scenario YAML (SI units)")
     ca.add_argument("--out", default=None, help="calibration YAML (default config/calibration.yaml)")
