@@ -251,7 +251,7 @@ def build_model(mesh, material, loads=None, rule="reduced", hourglass=0.05,
     # work per point is sigma_c s^3 (per unit volume: the same on every mesh)
     rise, release = material.cutting_rise_m, material.cutting_release_m
     cpt_cap = 2.0 * material.edge_resistance_pa * spacing ** 3 / (rise + release)
-    d_peak = np.maximum(rise, cpt_cap / cpt_k) if cpt_cap.size else np.zeros(0)
+    d_peak = np.maximum(rise, cpt_cap / cpt_k)  # no points: empty (cpt_k is 0 then)
     cpt_law = np.ascontiguousarray(np.column_stack([d_peak, d_peak + release]))
     # a dof named twice keeps its last definition
     _, last = np.unique(bc_dofs[::-1], return_index=True)
