@@ -1,6 +1,7 @@
 """Cutting at the blade's edges through material points embedded in the elements (Eq. 4 on the
 edge traction, cohesive release, progressive deletion)."""
 import numpy as np
+import pytest
 
 from corneal_cut_sim.fe.material import CorneaMaterial
 from corneal_cut_sim.fe.mesh import box_mesh
@@ -65,36 +66,95 @@ def test_blade_cuts_points_in_its_path_with_a_continuous_force():
     np.testing.assert_allclose(s.dmg, np.where(s.alive == 1, per, 1.0), atol=1e-12)
 
 
-def test_cohesive_law_keeps_the_work_per_volume_on_every_mesh():
-    """The edge traction rises over cutting_rise_m and falls to zero over a further
-    cutting_release_m metres whatever the spacing, with a peak force 2 sigma_c s^3 / (r + L):
-    the work per point over its volume s^3 is sigma_c (exactly with a rise, up to the elastic
-    part at the contact stiffness without one) on this mesh and on one twice as fine; a longer
-    release cuts fewer points over the same travel."""
-    s1, m1, _ = _block(t_end=0.3)
+def _drive_one_point(points, rise, nx=10, sigma_c=1e6, release=0.13e-3, samples=20001):
+    """Drive a blade edge through one embedded point of a box held still, calling the contact
+    kernel directly: blade frame = world frame, the blade moving along +x at V_DRIVE past the
+    point, which sits 0.01 mm off the axis (so edge plane 2 meets it first) at mid-thickness.
+    Returns (work done by the blade on the point J, largest force magnitude N, blade travel
+    past first touch when the point is cut m, the point's spacing s m from the box's
+    dimensions, the damage of its element)."""
+    from corneal_cut_sim.fe.kernels import CK_BREACHED, N_CK, add_embedded_contact
+    size = (5e-3, 1.5e-3, 1e-3)
+    mesh = box_mesh(nx, 3, 4, size, origin=(-2.5e-3, -0.75e-3, -1e-3))
+    mesh.elem_sets = {"band": np.arange(mesh.n_elems)}
+    mesh.node_sets["none"] = np.zeros(0, np.int64)
+    k = Keratome()
+    pts, nrm = k.world_planes(np.zeros(3), np.eye(3))
+    loads = Loads(contact_set="none", contact_elem_set="band", contact_points_per_edge=points,
+                  bodies=[RigidBody(list(zip(pts, nrm)), (0.0, 0.0, 0.0), np.zeros(3),
+                                    cutting_planes=k.cutting_planes)])
+    mat = CorneaMaterial(failure_stress_pa=sigma_c, cutting_rise_m=rise,
+                         cutting_release_m=release)
+    m = build_model(mesh, mat, loads)
+    x = np.ascontiguousarray(mesh.nodes, float)
+    p = m.cpt_elem.size // 2
+    e = m.cpt_elem[p]
+    xp = m.cpt_n[p] @ x[mesh.elems[e]]
+    y_off, behind = 0.01e-3, 1e-6
+    tip0 = xp - np.array([behind, y_off, 0.0])
+    wp, wn = (np.ascontiguousarray(a) for a in k.world_planes(tip0, np.eye(3)))
+    one = slice(p, p + 1)
+    cpt = [np.ascontiguousarray(a[one]) for a in (m.cpt_elem, m.cpt_n, m.cpt_cap, m.cpt_law)]
+    cut, gmax = np.zeros(1, np.uint8), np.zeros(1)
+    ncut, dmg = np.zeros(mesh.n_elems, np.int64), np.zeros(mesh.n_elems)
+    alive, mass = np.ones(mesh.n_elems, np.uint8), np.ones(mesh.n_nodes)
+    clock = np.zeros(N_CK)
+    clock[CK_BREACHED] = 1.0
+    vel = np.array([[V_DRIVE, 0.0, 0.0]])
+    ts = np.linspace(0.0, 1e-3 / V_DRIVE, samples)
+    force = []
+    for t in ts:
+        f_ext, wrench = np.zeros_like(x), np.zeros((1, 6))
+        add_embedded_contact(x, np.zeros_like(x), mass, t, mesh.elems, alive, dmg, *cpt,
+                             m.cpt_k, m.cpt_node_k, m.cpt_per_elem, m.body_ptr, wp, wn,
+                             m.plane_cuts, vel, tip0[None].copy(), 0.0, 1e-6, cut, gmax, ncut,
+                             clock, f_ext, wrench)
+        force.append(wrench[0, :3].copy())
+        if cut[0]:
+            break
+    assert cut[0] == 1, "the point was never cut"
+    force, ts = np.array(force), ts[:len(force)]
+    work = np.trapezoid(-force @ vel[0], ts)  # the blade's power on the point, integrated
+    # the point touches edge plane 2 (normal (w/2, L, 0) / |.|) once the tip has passed it by
+    # y_off L / (w/2): travel from then on
+    touch = behind + y_off * k.full_width_at_m / (0.5 * k.full_width_m)
+    s = np.cbrt(np.prod(np.array(size) / (nx, 3, 4))) / points
+    return work, np.linalg.norm(force, axis=1).max(), V_DRIVE * ts[-1] - touch, s, dmg[e]
+
+
+V_DRIVE = 1.0  # m/s; the kernel is driven at fixed positions, so only travel matters
+
+
+def test_cohesive_law_work_on_one_point_is_the_work_per_volume_times_its_volume():
+    """One point driven through by an edge (the contact kernel, nothing else): the work the
+    blade does on it, integrated from the force it feels, is sigma_c s^3 with s^3 the point's
+    share of the element volume (from the box's dimensions), on 3 and 6 points per edge and on
+    a mesh twice as fine along x; the force peaks at 2 sigma_c s^3 / (rise + release); the
+    point is cut when the edge's penetration (travel x (w/2) / |(w/2, L)|) reaches
+    rise + release; its element then has lost 1 / points^3 of its stiffness. Without a rise
+    the work exceeds sigma_c s^3 only by the elastic part at the contact stiffness."""
+    sigma_c, release, rise = 1e6, 0.13e-3, 0.05e-3
+    k = Keratome()
+    sin_edge = 0.5 * k.full_width_m / np.hypot(0.5 * k.full_width_m, k.full_width_at_m)
+    step = 1e-3 / 20000  # one sample of travel, m
+    for points, nx in ((3, 10), (6, 10), (3, 20)):
+        work, peak, travel, s, dmg = _drive_one_point(points, rise, nx, sigma_c, release)
+        np.testing.assert_allclose(work, sigma_c * s ** 3, rtol=1e-4)
+        np.testing.assert_allclose(peak, 2 * sigma_c * s ** 3 / (rise + release), rtol=1e-3)
+        assert abs(travel * sin_edge - (rise + release)) <= 2 * step
+        assert dmg == pytest.approx(1.0 / points ** 3)
+    work, peak, travel, s, _ = _drive_one_point(3, 0.0, 10, sigma_c, release)
+    assert 1.0 < work / (sigma_c * s ** 3) < 1.01
+    assert release < travel * sin_edge < 1.01 * release + 2 * step
+
+
+def test_longer_release_cuts_fewer_points_over_the_same_travel():
+    """A 0.52 mm release instead of 0.13 mm (same work per volume): fewer points cut over the
+    same 0.3 s, and the points are engaged past their peak (the law's falling branch)."""
+    s1, _, _ = _block(t_end=0.3)
     s4, m4, _ = _block(t_end=0.3, release=0.52e-3)
-    spacing = np.cbrt(m1.volume[m1.cpt_elem]) / 3
-    sigma_c = m1.material.edge_resistance_pa
-    for m, release in ((m1, 0.13e-3), (m4, 0.52e-3)):
-        d_c = m.cpt_cap / m.cpt_k  # no rise: the peak at the contact stiffness
-        np.testing.assert_allclose(m.cpt_law[:, 0], d_c)
-        np.testing.assert_allclose(m.cpt_law[:, 1], d_c + release)
-        work = 0.5 * m.cpt_cap * m.cpt_law[:, 1]
-        np.testing.assert_allclose(work / spacing ** 3 / (1 + d_c / release), sigma_c, rtol=1e-12)
-    np.testing.assert_allclose(m4.cpt_cap, m1.cpt_cap / 4.0)
     assert s4.cpt_cut.sum() < s1.cpt_cut.sum()
-    assert s4.cpt_gmax.max() > m4.cpt_law[:, 0].max()  # engaged past the peak
-    # with a rise: the peak at the rise, the work exactly sigma_c s^3, on 3 and 6 points per edge
-    for points in (3, 6):
-        _, m, _ = _block(t_end=0.0, points=points, rise=0.05e-3)
-        s_p = np.cbrt(m.volume[m.cpt_elem]) / points
-        np.testing.assert_allclose(m.cpt_law, np.broadcast_to([0.05e-3, 0.18e-3], m.cpt_law.shape))
-        np.testing.assert_allclose(0.5 * m.cpt_cap * m.cpt_law[:, 1] / s_p ** 3, sigma_c,
-                                   rtol=1e-12)
-    # six points per edge instead of three: spacing halved, peak force 1/8, same lengths
-    _, m6, _ = _block(t_end=0.0, points=6)
-    np.testing.assert_allclose(m6.cpt_law[:, 1] - m6.cpt_law[:, 0], 0.13e-3)
-    np.testing.assert_allclose(np.sort(m6.cpt_cap)[::8], np.sort(m1.cpt_cap) / 8.0, rtol=1e-12)
+    assert s4.cpt_gmax.max() > m4.cpt_law[:, 0].max()
 
 
 def test_gradual_rise_spreads_a_point_engagement():
