@@ -6,9 +6,13 @@ import sys
 
 import pytest
 
-# Unique DDS domain per pytest process (valid range 0-101), localhost-only discovery,
-# set before anything imports rclpy. NUMBA_NUM_THREADS is deliberately left untouched.
-os.environ['ROS_DOMAIN_ID'] = str(10 + os.getpid() % 90)
+from ros_domain import claim_domain_id
+
+# A DDS domain no other live process on this machine holds (locked for this process's life;
+# the nodes a test starts inherit it), localhost-only discovery, set before anything imports
+# rclpy. NUMBA_NUM_THREADS is deliberately left untouched.
+_DOMAIN_ID, _DOMAIN_LOCK = claim_domain_id()
+os.environ['ROS_DOMAIN_ID'] = str(_DOMAIN_ID)
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
 

@@ -13,7 +13,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-rclpy = pytest.importorskip("rclpy")
+from deps import require
+
+rclpy = require("rclpy")
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
 from geometry_msgs.msg import PoseStamped, WrenchStamped  # noqa: E402
@@ -225,7 +227,7 @@ def test_rerun_recording_of_the_node(fresh, tmp_path):
     """rerun_path on: the worker logs every accepted pose (scalars) and meshes at the marker
     rate; finished on shutdown (close_recording, called by destroy_node). The module node's
     recorder is switched on here as the parameter would at start-up."""
-    pytest.importorskip("rerun")
+    require("rerun")
     from corneal_cut_sim.recording import read_rrd
     h = fresh
     path = tmp_path / "node.rrd"

@@ -7,9 +7,11 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from deps import require
+
 from corneal_cut_sim import colour_scale
 
-rerun = pytest.importorskip("rerun")
+rerun = require("rerun")
 from corneal_cut_sim import recording  # noqa: E402
 from corneal_cut_sim.recording import Recorder, read_rrd  # noqa: E402
 

@@ -6,8 +6,9 @@ import pytest
 from corneal_cut_sim import colour_scale
 from corneal_cut_sim.cli import main
 from corneal_cut_sim.scenario.insertion import CSV_HEADER
+from deps import require
 
-rerun = pytest.importorskip("rerun")
+rerun = require("rerun")
 from corneal_cut_sim.recording import read_rrd  # noqa: E402
 from rrd_helpers import RUN_ENTITIES, assert_entities  # noqa: E402
 

@@ -13,7 +13,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-pytest.importorskip("rclpy")
+from deps import require
+
+require("rclpy")
 
 from corneal_cut_sim.analysis.features import extract_pqrst  # noqa: E402
 from corneal_cut_sim.bags.errors import BagError, ReplayError  # noqa: E402
@@ -98,7 +100,8 @@ def test_replay_rerun_recording(runs):
     """replay --rerun (separate-process node): entities, one force sample per CSV row, the
     meshes from /cornea/markers, increasing time; the failed 2b recording kept its outputs."""
     if "rrd2a" not in runs:
-        pytest.skip("rerun-sdk not installed")
+        require("rerun")
+        pytest.fail("rerun is installed but the replay made no recording")
     from corneal_cut_sim.recording import read_rrd
     rows = _csv(runs["2a"][1])
     rrd = read_rrd(runs["rrd2a"])

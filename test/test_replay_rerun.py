@@ -8,8 +8,10 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-pytest.importorskip("rclpy")
-pytest.importorskip("rerun")
+from deps import require
+
+require("rclpy")
+require("rerun")
 
 from corneal_cut_sim import colour_scale, markers  # noqa: E402
 from corneal_cut_sim.bags.reading import read_pose_bag  # noqa: E402

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from corneal_cut_sim.cli import main
+from deps import require
 from rrd_helpers import RUN_ENTITIES, assert_entities, assert_force_matches_rows
 
 TINY = "travel_m: 0.3e-3\nhold_s: 0.02\n"
@@ -11,7 +12,7 @@ GRID = ["--velocities-mm-s", "2", "--iops-mmhg", "15"]
 
 
 def test_validate_records_each_run(tmp_path, capsys):
-    pytest.importorskip("rerun")
+    require("rerun")
     from corneal_cut_sim.recording import read_rrd
     cfg = tmp_path / "tiny.yaml"
     cfg.write_text(TINY)

@@ -9,6 +9,7 @@ import pytest
 from corneal_cut_sim import calibration, validation
 from corneal_cut_sim.scenario.insertion import InsertionConfig
 from corneal_cut_sim.units import mmhg_to_pa
+from deps import require
 
 
 def _curve(peak, plateau, n=500, v=2e-3):
@@ -137,7 +138,7 @@ def test_validate_bad_input(tmp_path, capsys, args, match):
 
 def test_calibrate_records_one_rerun_file_per_run(monkeypatch, tmp_path):
     """calibrate --rerun: each evaluation's runs get their own recording (stand-in runs)."""
-    pytest.importorskip("rerun")
+    require("rerun")
     from corneal_cut_sim.recording import RunRecordings
     conds = calibration.fit_conditions()
     target = np.array([f for _, _, f in conds])
