@@ -1,6 +1,9 @@
 """The cutting node over real DDS, in-process: one node and one tester node per module, spun by
 an executor thread; the session is reset before each test. Simulated time stays tiny (poses
-0.2 ms apart): the realtime preset runs at a small fraction of real time on this machine."""
+0.2 ms apart): the realtime preset runs at a small fraction of real time on this machine.
+
+An exception in the executor thread (any callback) or in the node's solver worker fails the
+running test at its next wait, with that exception, instead of showing up as a timeout."""
 import math
 import re
 import signal
@@ -30,7 +33,7 @@ from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
 from corneal_cut_sim.fe.errors import InstabilityError  # noqa: E402
 from corneal_cut_sim.node import PARAMETERS, POSE_TOPIC, CuttingNode  # noqa: E402
-from corneal_cut_sim.node_checks import REASONS, wrench_about  # noqa: E402
+from corneal_cut_sim.node_checks import REASONS  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 S2 = math.sqrt(0.5)
@@ -55,25 +58,52 @@ def stamp_ns(header):
     return header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
 
 
+class ThreadError(AssertionError):
+    """An exception raised in the executor thread or the node's worker during a test."""
+
+
+#: (thread, exception) raised in a background thread of the harness and not yet reported
+THREAD_ERRORS = []
+
+
+def raise_thread_errors():
+    """Fail with the first exception a background thread raised (and forget them all)."""
+    if THREAD_ERRORS:
+        (where, exc), rest = THREAD_ERRORS[0], len(THREAD_ERRORS) - 1
+        THREAD_ERRORS.clear()
+        raise ThreadError(f"exception in the {where} thread: {exc!r}"
+                          + (f" (and {rest} more)" if rest else "")) from exc
+
+
 def wait_for(pred, timeout=WAIT_S, what="condition"):
     t_end = time.monotonic() + timeout
     while time.monotonic() < t_end:
+        raise_thread_errors()
         if pred():
             return
         time.sleep(0.005)
+    raise_thread_errors()
     raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
 class Spy:
-    """Records every pose the session gets; can override the returned wrench or raise."""
+    """Records every pose the session gets; can override the returned wrench, raise, or hold
+    the solver: with ``hold`` an unset threading.Event, a step waits for it to be set (the
+    worker is then busy and poses queue up); ``held`` is set while a step waits."""
 
     def __init__(self, session):
         self.calls, self.returned = [], []
-        self.override = self.raise_next = None
+        self.override = self.raise_next = self.hold = None
+        self.held = threading.Event()
         adv, place = session.advance_to_pose, session.place_blade
 
         def advance_to_pose(t, tip, rotation):
             self.calls.append(("advance", t, np.array(tip, float), np.array(rotation, float)))
+            if self.hold is not None:
+                self.held.set()
+                released = self.hold.wait(WAIT_S)
+                self.held.clear()
+                assert released, "the test never released the held solver step"
             if self.raise_next is not None:
                 exc, self.raise_next = self.raise_next, None
                 raise exc
@@ -96,6 +126,15 @@ class Harness:
             Parameter("diagnostics_rate_hz", value=20.0), Parameter("marker_rate_hz", value=20.0),
             Parameter("queue_capacity", value=30)])
         self.spy = Spy(self.node.session)
+        self.closing = False
+        process = self.node._process
+
+        def process_or_record(sample):  # the worker survives, the test fails at its next wait
+            try:
+                process(sample)
+            except BaseException as exc:
+                THREAD_ERRORS.append(("solver worker", exc))
+        self.node._process = process_or_record
         t = self.tester = rclpy.create_node("node_tester", context=self.ctx)
         self.lock = threading.Lock()
         self.wrenches, self.markers, self.diags = [], [], []
@@ -126,10 +165,17 @@ class Harness:
         self.next_stamp = 1_000_000_000_000  # 1000 s
 
     def _spin(self):
-        try:
-            self.ex.spin()
-        except Exception:  # shutdown while spinning
-            pass
+        """Spin until close(); a callback's exception is recorded (the test waiting fails with
+        it) and spinning goes on, so later tests still have a working node."""
+        while not self.closing:
+            try:
+                self.ex.spin()
+            except BaseException as exc:
+                if self.closing:  # shutdown while spinning
+                    return
+                THREAD_ERRORS.append(("executor", exc))
+            else:
+                return
 
     def fresh(self):
         """Reset the node and forget what was received: the next pose is a first pose."""
@@ -137,7 +183,8 @@ class Harness:
         self.node._log_state.clear()
         self.spy.calls.clear()
         self.spy.returned.clear()
-        self.spy.override = self.spy.raise_next = None
+        self.spy.override = self.spy.raise_next = self.spy.hold = None
+        raise_thread_errors()
         with self.lock:
             self.wrenches.clear()
             self.markers.clear()
@@ -167,6 +214,7 @@ class Harness:
             return [m for _, m in self.wrenches]
 
     def close(self):
+        self.closing = True
         self.ex.shutdown()
         self.node.destroy_node()
         self.tester.destroy_node()
@@ -184,7 +232,8 @@ def h():
 @pytest.fixture
 def fresh(h):
     h.fresh()
-    return h
+    yield h
+    raise_thread_errors()  # one a test did not wait for fails it at teardown
 
 
 def valid_sequence(h, n, z0=Z_ABOVE):
@@ -268,16 +317,23 @@ def test_rerun_missing_refuses_the_parameter(h, monkeypatch):
 
 
 def test_torque_is_about_the_frame_origin(fresh):
+    """The session's wrench about the tip, F = (0.1, -0.2, 0.3) N, M_tip = (1e-4, 2e-4, -3e-4)
+    N m, with the tip at r = (1 mm, 0, 1.6898 mm) (the second pose: 1.69 mm less 0.2 ms at
+    1 mm/s). About the frame origin M = M_tip + r x F, by hand:
+    r x F = (r_y F_z - r_z F_y, r_z F_x - r_x F_z, r_x F_y - r_y F_x)
+          = (0 - 1.6898e-3 (-0.2), 1.6898e-3 (0.1) - 1e-3 (0.3), 1e-3 (-0.2) - 0)
+          = (3.3796e-4, -1.3102e-4, -2e-4) N m."""
     h = fresh
-    st, msgs = valid_sequence(h, 2)
+    st = h.stamps(2)
+    msgs = [pose_msg(s, Z_ABOVE - V * (s - st[0]) * 1e-9, x=1e-3) for s in st]
+    assert msgs[1].pose.position.z == pytest.approx(1.6898e-3, abs=1e-15)
     h.spy.override = np.array([0.1, -0.2, 0.3, 1e-4, 2e-4, -3e-4])
     h.publish(msgs)
     w = h.wait_wrenches(2)[1].wrench
-    tip = h.spy.calls[-1][2]
-    expect = wrench_about(h.spy.override, tip)
+    np.testing.assert_allclose(h.spy.calls[-1][2], [1e-3, 0.0, 1.6898e-3], atol=1e-15)
     got = [w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y, w.torque.z]
-    np.testing.assert_allclose(got, expect, rtol=1e-12)
-    assert not np.allclose(expect[3:], h.spy.override[3:])  # the r x F term is there
+    expect = [0.1, -0.2, 0.3, 1e-4 + 3.3796e-4, 2e-4 - 1.3102e-4, -3e-4 - 2e-4]
+    np.testing.assert_allclose(got, expect, rtol=1e-9, atol=1e-15)
 
 
 # -- bad input: for each, no wrench, counted, logged, solver untouched, node still serves ------
@@ -362,10 +418,59 @@ def test_burst_at_10_khz_every_pose_answered_or_counted(fresh):
     stamps = [stamp_ns(w.header) for w in got]
     assert len(got) == accepted
     assert stamps == sorted(set(stamps)) and set(stamps) <= set(st)
-    assert h.rejected("queue_full") == received - accepted > 0
+    assert h.rejected("queue_full") == received - accepted  # some or none: machine speed
     print(f"burst of {n} poses at 10 kHz: {accepted} answered, {received - accepted} rejected "
           "queue_full")
     assert_solver_saw_only_valid_poses(h)
+
+
+def test_queue_full_while_the_solver_is_busy(fresh):
+    """The solver held in a step: the queue_capacity poses behind it wait, the next ones are
+    rejected queue_full; released, every queued pose is answered in order. Poses are sent one
+    at a time, each once the node has received the last, so nothing depends on speed."""
+    h = fresh
+    cap = h.node.p["queue_capacity"]
+    extra = 3
+    st, msgs = valid_sequence(h, 2 + cap + extra)
+    h.spy.hold = threading.Event()
+    h.pub.publish(msgs[0])              # the first pose: placed, not held
+    h.wait_wrenches(1)
+    h.pub.publish(msgs[1])              # the worker takes it and is held in the step
+    wait_for(h.spy.held.is_set, what="the solver held in a step")
+    for k, m in enumerate(msgs[2:]):
+        h.pub.publish(m)
+        wait_for(lambda: h.node.received - h.base_received == 3 + k, what=f"pose {k + 2} received")
+    assert len(h.node._queue) == cap
+    assert h.rejected("queue_full") == extra
+    assert sum(h.rejected(r) for r in REASONS) == extra
+    h.spy.hold.set()
+    got = h.wait_wrenches(2 + cap)
+    assert [stamp_ns(w.header) for w in got] == st[:2 + cap]
+    assert h.node.accepted - h.base_accepted == 2 + cap
+
+
+def test_exception_in_a_callback_fails_the_waiting_test(fresh):
+    """A callback that raises in the executor thread, or a solver step that raises something
+    the node does not handle, fails the test waiting with that exception (not a timeout), and
+    the harness keeps serving."""
+    h = fresh
+
+    def boom():
+        timer.cancel()
+        raise RuntimeError("callback boom")
+    timer = h.tester.create_timer(0.01, boom)
+    try:
+        with pytest.raises(ThreadError, match="executor.*callback boom"):
+            wait_for(lambda: False, what="nothing")
+    finally:
+        h.tester.destroy_timer(timer)
+    st, msgs = valid_sequence(h, 3)
+    h.spy.raise_next = RuntimeError("worker boom")
+    h.publish(msgs[:2])
+    with pytest.raises(ThreadError, match="solver worker.*worker boom"):
+        h.wait_wrenches(2)
+    h.pub.publish(msgs[2])
+    assert stamp_ns(h.wait_wrenches(2)[-1].header) == st[2]   # both threads still serve
 
 
 def test_publisher_of_wrong_type_on_pose_topic(fresh):

@@ -108,7 +108,9 @@ def test_wrench_about_frame_origin_is_tip_moment_plus_r_cross_f():
     tip = np.array([0.01, -0.02, 0.005])
     o = wrench_about(w, tip)
     np.testing.assert_allclose(o[:3], w[:3])
-    np.testing.assert_allclose(o[3:], w[3:] + np.cross(tip, w[:3]))
+    # r x F = (r_y F_z - r_z F_y, r_z F_x - r_x F_z, r_x F_y - r_y F_x)
+    #       = (-0.06 - 0.01, 0.005 - 0.03, 0.02 + 0.02) = (-0.07, -0.025, 0.04) N m, by hand
+    np.testing.assert_allclose(o[3:], [0.1 - 0.07, 0.2 - 0.025, 0.3 + 0.04], rtol=1e-12)
     # the moment about the origin of a force through the origin is the tip moment
     np.testing.assert_allclose(wrench_about(w, [0, 0, 0]), w)
     np.testing.assert_allclose(wrench_about(w, tip, "blade_tip"), w)
