@@ -1,11 +1,13 @@
-"""Parallel assembly is race-free: 1 and 2 numba threads give bit-identical trajectories;
-mass scaling reaches its target step."""
+"""Parallel assembly is race-free: 1 and 2 numba threads give bit-identical trajectories under
+fixed damping, and agree to round-off under dynamic relaxation (its Rayleigh quotient is a
+parallel sum, whose order depends on the thread count); mass scaling reaches its target step."""
 import json
 import os
 import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from corneal_cut_sim.fe.material import CorneaMaterial
 from corneal_cut_sim.fe.mesh import box_mesh
@@ -22,8 +24,11 @@ mesh = box_mesh(8, 4, 4, (4e-3, 2e-3, 2e-3))
 loads = Loads(pressures=[("z1", 3e3)], fixed=[("z0", "xyz")])
 s = ExplicitSolver(build_model(mesh, CorneaMaterial(), loads), damping=50.0)
 s.step(300)
+dr = ExplicitSolver(build_model(mesh, CorneaMaterial(), loads), adaptive_dr=True)
+dr.step(300)
 print(json.dumps({"threads": numba.get_num_threads(),
-                  "x": hashlib.sha256(s.x.tobytes()).hexdigest(), "t": s.time}))
+                  "x": hashlib.sha256(s.x.tobytes()).hexdigest(), "t": s.time,
+                  "u_dr": (dr.x - dr.X).ravel().tolist(), "t_dr": dr.time}))
 """
 
 
@@ -35,9 +40,18 @@ def _run(threads):
 
 
 def test_one_and_two_threads_bit_identical():
+    """Fixed damping: bit-identical. Dynamic relaxation: the same displacement to 1e-9 of its
+    largest value (measured 1.8e-11 after 300 steps)."""
     one, two = _run(1), _run(2)
     assert one["threads"] == 1 and two["threads"] == 2
     assert one["x"] == two["x"] and one["t"] == two["t"]
+    u1, u2 = np.array(one["u_dr"]), np.array(two["u_dr"])
+    scale = np.abs(u1).max()
+    assert scale > 0
+    diff = np.abs(u1 - u2).max() / scale
+    print(f"dynamic relaxation, 1 vs 2 threads: max difference {diff:.2e} of the displacement")
+    assert diff < 1e-9
+    assert one["t_dr"] == pytest.approx(two["t_dr"], rel=1e-9)
 
 
 def test_mass_scaling_reaches_target_step():

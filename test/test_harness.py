@@ -15,7 +15,8 @@ MISSING = "corneal_cut_sim_no_such_module"
 
 
 def _pytest_on(tmp_path, body, ci):
-    """Run pytest on a two-file suite, one of them using deps.require, with CI set or unset: (rc, output)."""
+    """Run pytest on a two-file suite, one file using deps.require as ``body``, with CI set to
+    ``ci`` (None: unset): (exit code, output)."""
     (tmp_path / "test_probe.py").write_text(textwrap.dedent(body))
     (tmp_path / "test_other.py").write_text("def test_other():\n    assert True\n")
     env = {k: v for k, v in os.environ.items() if k != "CI"}

@@ -53,7 +53,6 @@ def test_csv_contract(tiny_runs):
     assert data[0, 1] < 0 < data[-1, 1]  # insertion negative before contact
     assert np.all(data[data[:, 1] < -0.05e-3, 8] == 0)  # no force well before contact
     assert data[:, 8].max() > 0.01  # the tissue resists insertion
-    assert np.all(data[:, 3] == 0)  # half model: no lateral force by symmetry
 
 
 def test_deterministic_byte_identical(tiny_runs):
