@@ -1,39 +1,47 @@
 # Parameters of the corneal_cut_sim cutting node, ROS 2 parameter file format:
 #   cutting_node --ros-args --params-file config/cutting_node.yaml
-# Every parameter is declared by the node with its description and range
-# (corneal_cut_sim/node.py: PARAMETERS); the values below are the defaults. SI units, except
-# iop_mmhg (mmHg) and max_blade_speed_mm_s (mm/s), converted by corneal_cut_sim.units.
-# use_sim_time is the standard ROS parameter (true for bag replay with /clock).
+# Generated from corneal_cut_sim/interface.py (python -m corneal_cut_sim.interface);
+# msg_docs/README.md lists each parameter with its units and range. Physics at -1 / '':
+# the config files' value. use_sim_time is the standard ROS parameter (true for bag replay).
 /**:
   ros__parameters:
     use_sim_time: false
-    # physics (read-only: fixed when the node builds the pressurised eye)
-    iop_mmhg: 15.0                        # intraocular pressure, 0-60 mmHg
-    mesh: realtime                        # realtime (~1.3k hex8), refined or paper (~88k hex8)
-    material.a_pa: 220000.0               # Eq. 1 stress scale a (Pa)
-    material.b: 32.88                     # Eq. 1 exponent b (-)
-    material.failure_stress_pa: 0.0       # Eq. 4 failure stress A (Pa), puncture; 0 = library's
-    material.cutting_stress_pa: 0.0       # edge resistance (J/m^3); 0 = config/calibration.yaml
-    material.cutting_rise_m: 0.0          # edge traction's rise (m); 0 = library's
-    material.cutting_release_m: 0.0       # edge traction's release (m); 0 = library's
-    material.puncture_length_m: 0.0       # nonlocal radius of the puncture check (m); 0 = library's
-    material.poisson: 0.49                # small-strain Poisson's ratio (-)
-    material.fracture_energy_j_m2: 0.0    # crack-band regularisation; 0 = instant deletion
-    # frames and conventions
-    frame_id: eye                         # frame of input poses and of all outputs
-    wrench_reference: frame_origin        # moment about the frame origin (REP-103) or blade_tip
-    # input checks (changeable at run time)
-    max_blade_speed_mm_s: 10.0            # faster jumps are rejected (too_fast)
-    max_angular_speed_rad_s: 2.0          # faster rotations are rejected (rotation_too_fast)
-    quaternion_tolerance: 0.0001          # | |q| - 1 | accepted
-    max_time_gap_s: 0.1                   # longest model interval between two poses (s)
-    # threading and rates
-    queue_capacity: 100                   # poses waiting for the solver; more -> queue_full
-    solver_threads: 0                     # numba threads; 0 = numba's default
-    marker_rate_hz: 20.0                  # /cornea/markers; 0 = off
-    diagnostics_rate_hz: 1.0              # /diagnostics
-    marker_stress_min_pa: 1000.0          # von Mises drawn blue (log scale)
-    marker_stress_max_pa: 1000000.0       # von Mises drawn red
-    # optional rerun recording of the node's state (needs rerun-sdk)
-    rerun_path: ""                        # .rrd file; "" = off
-    rerun_spawn: false                    # also stream to a rerun viewer started now
+    iop_mmhg: 15.0                          # intraocular pressure on the posterior surface (mmHg)
+    mesh: realtime                          # corneal mesh preset
+    material.a_pa: -1.0                     # Eq. 1 stress scale a (Pa)
+    material.b: -1.0                        # Eq. 1 exponent b
+    material.poisson: -1.0                  # small-strain Poisson's ratio
+    material.density_kg_m3: -1.0            # tissue density (kg/m^3)
+    material.equivalent_strain: ""          # Eq. 3 equivalent strain: paper (as printed) or von_mises
+    material.failure_stress_pa: -1.0        # Eq. 4 failure stress A, the puncture (Pa)
+    material.cutting_stress_pa: -1.0        # edge resistance sigma_c: work of the blade-edge cut per unit volume (J/m^3)
+    material.cutting_rise_m: -1.0           # rise of the edge traction to its peak (m)
+    material.cutting_release_m: -1.0        # release of the edge traction after its peak (m)
+    material.puncture_length_m: -1.0        # radius of the nonlocal stress average the puncture (A) is checked on (m)
+    material.fracture_energy_j_m2: -1.0     # crack-band fracture energy; 0 = instant Eq. 4 deletion (J/m^2)
+    geometry.radius_m: -1.0                 # radius of curvature of the corneal dome (m)
+    geometry.diameter_m: -1.0               # corneal diameter (limbus) (m)
+    geometry.thickness_m: -1.0              # corneal thickness (m)
+    keratome.full_width_m: -1.0             # blade width behind the tip (m)
+    keratome.full_width_at_m: -1.0          # distance from the tip to full width (m)
+    keratome.thickness_m: -1.0              # blade thickness (m)
+    keratome.length_m: -1.0                 # blade length behind full width (m)
+    keratome.bevel_deg: -1.0                # half-angle of the edges' bevel; 0 = flat blade (deg)
+    mass_scale_factor: -1.0                 # mass scaling of the explicit model
+    damping_1_s: -1.0                       # mass-proportional damping (1/s)
+    contact_points: -1                      # embedded contact points per element edge in the incision band
+    friction: -1.0                          # Coulomb friction coefficient blade-tissue
+    frame_id: eye                           # frame of the input poses and of every output (wrench, markers)
+    wrench_reference: frame_origin          # point the published moment is taken about: frame_origin (REP-103) or blade_tip
+    max_blade_speed_mm_s: 10.0              # fastest blade-tip speed accepted between two poses; faster jumps are rejected (too_fast) (mm/s)
+    max_angular_speed_rad_s: 2.0            # fastest blade rotation accepted between two poses (rotation_too_fast) (rad/s)
+    quaternion_tolerance: 0.0001            # largest accepted | |q| - 1 | of the pose orientation
+    max_time_gap_s: 0.1                     # the model advances at most this long between two poses; a longer pause in the input is skipped (s)
+    queue_capacity: 100                     # poses waiting for the solver before new ones are rejected (queue_full)
+    solver_threads: 0                       # numba threads of the FE step; 0 = numba's default
+    marker_rate_hz: 20.0                    # rate of /cornea/markers; 0 = off (Hz)
+    diagnostics_rate_hz: 1.0                # rate of /diagnostics (Hz)
+    marker_stress_min_pa: 1000.0            # von Mises stress drawn blue (log scale) (Pa)
+    marker_stress_max_pa: 1000000.0         # von Mises stress drawn red (log scale) (Pa)
+    rerun_path: ""                          # write a rerun recording of the node's state (force, wrench, meshes at marker_rate_hz) to this .rrd file; '' = off (needs rerun-sdk)
+    rerun_spawn: false                      # also stream the rerun recording to a viewer started now

@@ -201,17 +201,24 @@ def format_node(report):
     return bench_node.format_report(report)
 
 
+def scenario_config(mesh="realtime", half=True, travel_m=0.6e-3):
+    """The InsertionConfig `bench --scenario` times: the scenario `simulate` builds from the
+    same config files (2 mm/s, 15 mmHg), stopped after travel_m (m) of cutting, no hold."""
+    from corneal_cut_sim.config import load_insertion_config
+    from corneal_cut_sim.units import mm_s_to_m_s, mmhg_to_pa
+    return load_insertion_config(None, velocity_m_s=mm_s_to_m_s(2.0), iop_pa=mmhg_to_pa(15.0),
+                                 mesh=mesh, half=half, travel_m=travel_m, hold_s=0.0)
+
+
 def scenario_rtf(mesh="realtime", travel_m=0.6e-3, halves=(True, False)):
     """Real-time factor of the `simulate` insertion (2 mm/s, 15 mmHg): simulated seconds per
     wall second over the approach and the first travel_m of cutting, for the half and the whole
     eye. Returns a list of dicts (mesh, half, elements, sim_s, wall_s, rtf, steps, mean_dt_s)."""
-    from dataclasses import replace
     from corneal_cut_sim.fe.kernels import CK_STEPS
-    from corneal_cut_sim.scenario.insertion import Insertion, InsertionConfig
+    from corneal_cut_sim.scenario.insertion import Insertion
     out = []
     for half in halves:
-        cfg = replace(InsertionConfig(), mesh=mesh, half=half, travel_m=travel_m, hold_s=0.0)
-        ins = Insertion(cfg)
+        ins = Insertion(scenario_config(mesh, half, travel_m))
         ins.run()  # warm-up: JIT compilation, caches
         steps0 = ins.session.initial_steps  # run() starts from the pressurised state
         t0 = time.perf_counter()

@@ -7,7 +7,8 @@ the drop P->Q at 2 mm/s, not the peak itself; with Q at the plateau's level they
 peak P = F_cut / (1 - drop). Stage 1 finds the A whose mean peak residual at 15 and 18 mmHg is
 zero (short runs through the puncture), stage 2 the sigma_c whose mean cutting-force residual
 is zero (runs that stop 0.3 mm past full width); both by a secant on the log (scipy). The
-result goes to config/calibration.yaml with its provenance.
+result goes to config/calibration.yaml with its provenance; the scenario reads it back as one
+layer of its config (:func:`corneal_cut_sim.config.calibrated_strengths`).
 """
 import datetime
 import math
@@ -17,13 +18,11 @@ from dataclasses import replace
 import numpy as np
 import yaml
 
-from corneal_cut_sim.config import config_dir
-from corneal_cut_sim.fe.material import CorneaMaterial
+from corneal_cut_sim.config import CALIBRATION_FILE, config_dir
 from corneal_cut_sim.paper import load_paper_targets
 from corneal_cut_sim.units import condition_label, mm_s_to_m_s, pa_to_mmhg
 from corneal_cut_sim.validation import features_of, run_grid
 
-CALIBRATION_FILE = "calibration.yaml"
 FIT_VELOCITY_M_S = mm_s_to_m_s(2.0)
 FIT_MARGIN_M = 0.3e-3  # travel past full width in the fit's runs
 PEAK_TRAVEL_M = 1.2e-3  # travel of the puncture (stage 1) runs
@@ -149,35 +148,15 @@ def write_calibration(result, mesh, path=None):
     """config/calibration.yaml (or path): A and sigma_c with a provenance comment; atomic."""
     path = path or os.path.join(config_dir(), CALIBRATION_FILE)
     stamp = datetime.date.today().isoformat()
-    conds = ", ".join(f"{pa_to_mmhg(p):g} mmHg" for _, p, _ in result["conditions"])
-    text = (f"# Fitted by `corneal-cut-sim calibrate --mesh {mesh}` on {stamp}, at {conds}, 2 mm/s:\n"
-            f"# failure_stress_pa (A) on the peaks the paper's cutting force and drop imply, "
-            f"rms {result['rms_peak_error_n']:.4f} N after {len(result['peak_evaluations'])} "
-            f"evaluations;\n# cutting_stress_pa (sigma_c) on the paper's cutting (Q-R plateau) "
-            f"forces, rms {result['rms_error_n']:.4f} N after {len(result['evaluations'])} "
-            f"evaluations.\n"
-            + yaml.safe_dump({"failure_stress_pa": float(result["failure_stress_pa"]),
-                              "cutting_stress_pa": float(result["cutting_stress_pa"])}))
+    conds = ", ".join(f"{pa_to_mmhg(p):g}" for _, p, _ in result["conditions"])
+    text = (f"# Fitted by `corneal-cut-sim calibrate --mesh {mesh}` on {stamp} "
+            f"(2 mm/s; {conds} mmHg).\n"
+            f"failure_stress_pa: {float(result['failure_stress_pa'])!r}  # A: on the peaks the "
+            f"paper's cutting force and drop imply, rms {result['rms_peak_error_n']:.4f} N\n"
+            f"cutting_stress_pa: {float(result['cutting_stress_pa'])!r}  # sigma_c: on the "
+            f"paper's Q-R cutting forces, rms {result['rms_error_n']:.4f} N\n")
     tmp = f"{path}.tmp"
     with open(tmp, "w") as fh:
         fh.write(text)
     os.replace(tmp, path)
     return path
-
-
-def calibrated_strengths(path=None):
-    """{'failure_stress_pa': A, 'cutting_stress_pa': sigma_c} (Pa) from
-    config/calibration.yaml (a key may be missing), or {} if there is no calibration."""
-    path = path or os.path.join(config_dir(), CALIBRATION_FILE)
-    if not os.path.exists(path):
-        return {}
-    with open(path) as fh:
-        data = yaml.safe_load(fh) or {}
-    out = {k: float(data[k]) for k in ("failure_stress_pa", "cutting_stress_pa") if k in data}
-    CorneaMaterial(**out)  # validates
-    return out
-
-
-def calibrated_cutting_stress(path=None):
-    """sigma_c (Pa) from config/calibration.yaml, or None if there is no calibration."""
-    return calibrated_strengths(path).get("cutting_stress_pa")

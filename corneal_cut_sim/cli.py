@@ -12,11 +12,11 @@ def _progress(total, desc):
 
 def cmd_demo(args):
     from corneal_cut_sim.config import load_material
-    from corneal_cut_sim.fe.errors import FEInputError
+    from corneal_cut_sim.errors import ConfigError
     from corneal_cut_sim.verification import demo_report
     try:
         material = load_material(args.material)
-    except FEInputError as exc:
+    except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     bar = _progress(6, "uniaxial tension")
@@ -69,6 +69,7 @@ def cmd_bench(args):
 
 def cmd_simulate(args):
     from corneal_cut_sim.config import load_insertion_config
+    from corneal_cut_sim.errors import ConfigError
     from corneal_cut_sim.fe.errors import FEInputError, InstabilityError
     from corneal_cut_sim.recording import RecordingError, finish_recording, recorder_from_args
     from corneal_cut_sim.scenario.insertion import Insertion, write_csv
@@ -87,7 +88,7 @@ def cmd_simulate(args):
         bar = _progress(sum(run.sample_counts()) + 1, "insertion")
         rows = run.run(progress=bar.update, on_sample=recorder.on_sample if recorder else None)
         bar.close()
-    except (FEInputError, InstabilityError, RecordingError) as exc:
+    except (ConfigError, FEInputError, InstabilityError, RecordingError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         finish_recording(recorder)  # what was recorded up to the failure is worth keeping
         return 2
@@ -122,6 +123,7 @@ def _scenario_config(args, **overrides):
 def cmd_validate(args):
     import os
     from corneal_cut_sim import validation as V
+    from corneal_cut_sim.errors import ConfigError
     from corneal_cut_sim.fe.errors import FEInputError, InstabilityError
     from corneal_cut_sim.figures import plot_validation
     from corneal_cut_sim.scenario.insertion import write_csv
@@ -158,6 +160,9 @@ def cmd_validate(args):
     except OSError as exc:
         print(f"error: cannot write to {args.out}: {exc}", file=sys.stderr)
         return 2
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     except ValueError as exc:
         print(f"error: --velocities-mm-s / --iops-mmhg must be comma-separated numbers ({exc})",
               file=sys.stderr)
@@ -193,6 +198,7 @@ def cmd_validate(args):
 
 def cmd_calibrate(args):
     from corneal_cut_sim.calibration import calibrate, write_calibration
+    from corneal_cut_sim.errors import ConfigError
     from corneal_cut_sim.fe.errors import FEInputError, InstabilityError
     recordings = None
     if args.rerun or args.spawn:  # one recording per run; rerun missing: stop here
@@ -206,7 +212,7 @@ def cmd_calibrate(args):
         cfg = _scenario_config(args)
         result = calibrate(cfg, max_evaluations=args.max_evaluations,
                            log=lambda m: print(m, flush=True), recordings=recordings)
-    except (FEInputError, InstabilityError, RuntimeError) as exc:
+    except (ConfigError, FEInputError, InstabilityError, RuntimeError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         if recordings is not None:
             recordings.finish()

@@ -1,14 +1,36 @@
-"""Config files at the edge: YAML -> validated library objects (SI units inside)."""
+"""Config files at the edge: one layered build of the scenario (SI units inside).
+
+Layers, each over the one before:
+
+1. library defaults: ``InsertionConfig()``;
+2. the material file, config/cornea_material.yaml (the ``material`` section);
+3. the calibration file, config/calibration.yaml (A and sigma_c fitted by ``calibrate``);
+4. a scenario file (``--config``): any InsertionConfig field, sections ``material``,
+   ``geometry``, ``keratome`` as mappings;
+5. overrides from the command line or the node's parameters (dotted field names, SI).
+
+Unset is ``None`` everywhere: a key with a null value, a missing key or an override of None
+leaves the value of the layer below. A malformed file raises :class:`ConfigError` naming the
+file and the key.
+"""
+import dataclasses
 import math
 import os
-from dataclasses import fields
 from pathlib import Path
 
+import numpy as np
 import yaml
 
+from corneal_cut_sim.errors import ConfigError
 from corneal_cut_sim.fe.errors import FEInputError
 from corneal_cut_sim.fe.material import CorneaMaterial
+from corneal_cut_sim.scenario.insertion import InsertionConfig
 
+MATERIAL_FILE = "cornea_material.yaml"
+CALIBRATION_FILE = "calibration.yaml"
+#: the material keys calibration.yaml may hold
+CALIBRATED_KEYS = ("failure_stress_pa", "cutting_stress_pa")
+LIBRARY = "library defaults"
 
 
 def config_dir():
@@ -27,83 +49,181 @@ def config_dir():
     return here
 
 
-def _checked_values(cls, data, where):
-    """Validate a mapping against the fields of dataclass cls: known keys, numbers or strings."""
-    if not isinstance(data, dict):
-        raise FEInputError(f"{where} must be a mapping of key: value")
-    known = {f.name: f for f in fields(cls)}
-    unknown = sorted(set(data) - set(known))
-    if unknown:
-        raise FEInputError(f"unknown key(s) {unknown} in {where}; known: {sorted(known)}")
-    values = {}
-    for key, value in data.items():
-        if key == "equivalent_strain":
-            if not isinstance(value, str):
-                raise FEInputError(f"{key} in {where} must be a string, got {value!r}")
-        elif isinstance(value, bool) and known[key].type in (bool, "bool"):
-            pass
-        elif isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise FEInputError(f"{key} in {where} must be a number in SI units, got {value!r}")
-        else:
-            value = float(value)
-            if math.isnan(value):
-                raise FEInputError(f"{key} in {where} is NaN")
-        values[key] = value
-    return values
+def plain(obj):
+    """Dataclasses -> nested dicts of plain Python scalars (for YAML and the layers)."""
+    if dataclasses.is_dataclass(obj):
+        return {f.name: plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, (np.floating, np.integer, np.bool_)):
+        return obj.item()
+    return obj
 
 
-def _read_yaml(path, what):
+# -- reading and checking one layer --------------------------------------------------------
+def read_mapping(path, what):
+    """The YAML mapping in `path` ({} for an empty file); ConfigError if it cannot be read or
+    is not a mapping."""
     try:
-        return yaml.safe_load(Path(path).read_text()) or {}
+        data = yaml.safe_load(Path(path).read_text())
     except (OSError, yaml.YAMLError) as exc:
-        raise FEInputError(f"cannot read {what} {path}: {exc}") from exc
+        raise ConfigError(f"cannot read {what} {path}: {exc}") from exc
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{what} {path} must be a mapping of key: value, got a "
+                          f"{type(data).__name__}")
+    return data
+
+
+def _checked(value, ftype, source, key):
+    """One scalar against its field type (float, int, bool, str); float for numbers."""
+    if ftype is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{source}: {key} must be true or false, got {value!r}")
+        return value
+    if ftype is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{source}: {key} must be a string, got {value!r}")
+        return value
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"{source}: {key} must be a number in SI units, got {value!r}")
+    if ftype is int:
+        if value != int(value):
+            raise ConfigError(f"{source}: {key} must be a whole number, got {value!r}")
+        return int(value)
+    if math.isnan(value):
+        raise ConfigError(f"{source}: {key} is NaN")
+    return float(value)
+
+
+def _layer(cls, data, source, prefix=""):
+    """{dotted key: value} of a (partial) nested mapping checked against dataclass cls;
+    None values (unset) are left out. ConfigError names the source and the key."""
+    if dataclasses.is_dataclass(data):
+        data = plain(data)
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: {prefix.rstrip('.') or 'the file'} must be a mapping of "
+                          f"key: value, got {data!r}")
+    known = {f.name: f.type for f in dataclasses.fields(cls)}
+    unknown = sorted(str(k) for k in set(data) - set(known))
+    if unknown:
+        raise ConfigError(f"{source}: unknown key(s) {[prefix + k for k in unknown]}; known "
+                          f"here: {sorted(known)}")
+    out = {}
+    for key, value in data.items():
+        if value is None:
+            continue
+        ftype = known[key]
+        if dataclasses.is_dataclass(ftype):
+            out.update(_layer(ftype, value, source, f"{prefix}{key}."))
+        else:
+            out[prefix + key] = _checked(value, ftype, source, prefix + key)
+    return out
+
+
+def _nested(flat):
+    """{dotted key: value} -> nested dict."""
+    out = {}
+    for key, value in flat.items():
+        *parents, last = key.split(".")
+        d = out
+        for p in parents:
+            d = d.setdefault(p, {})
+        d[last] = value
+    return out
+
+
+def calibrated_strengths(path=None):
+    """{'failure_stress_pa': A, 'cutting_stress_pa': sigma_c} (Pa) that config/calibration.yaml
+    (or `path`) sets; {} if there is no such file. ConfigError for a malformed file."""
+    path = Path(path) if path is not None else config_dir() / CALIBRATION_FILE
+    if not path.exists():
+        return {}
+    data = read_mapping(path, "calibration file")
+    unknown = sorted(str(k) for k in set(data) - set(CALIBRATED_KEYS))
+    if unknown:
+        raise ConfigError(f"calibration file {path}: unknown key(s) {unknown}; known: "
+                          f"{list(CALIBRATED_KEYS)}")
+    return {k.split(".", 1)[1]: v
+            for k, v in _layer(CorneaMaterial, data, f"calibration file {path}",
+                               "material.").items()}
+
+
+# -- the layered build ------------------------------------------------------------------------
+def config_layers(scenario_path=None, overrides=None, material_path=None,
+                  calibration_path=None):
+    """[(source, {dotted key: value})] of the layers above the library defaults, lowest
+    first: material file, calibration file, scenario file (if any), overrides (if any)."""
+    cdir = config_dir()
+    material_path = Path(material_path) if material_path is not None else cdir / MATERIAL_FILE
+    calibration_path = (Path(calibration_path) if calibration_path is not None
+                        else cdir / CALIBRATION_FILE)
+    src = f"material file {material_path}"
+    layers = [(src, _layer(CorneaMaterial, read_mapping(material_path, "material file"), src,
+                           "material."))]
+    src = f"calibration file {calibration_path}"
+    layers.append((src, {f"material.{k}": v
+                         for k, v in calibrated_strengths(calibration_path).items()}))
+    if scenario_path is not None:
+        src = f"scenario file {scenario_path}"
+        layers.append((src, _layer(InsertionConfig, read_mapping(scenario_path,
+                                                                 "scenario file"), src)))
+    if overrides:
+        given = {k: v for k, v in overrides.items() if v is not None}
+        layers.append(("overrides", _layer(InsertionConfig, _nested(given), "overrides")))
+    return layers
+
+
+def _construct(cls, values, sources, prefix=""):
+    """cls from the merged {dotted key: value}; the dataclass's own check failing becomes a
+    ConfigError naming the layer that set the offending key."""
+    kwargs = {}
+    for f in dataclasses.fields(cls):
+        key = prefix + f.name
+        kwargs[f.name] = (_construct(f.type, values, sources, key + ".")
+                          if dataclasses.is_dataclass(f.type) else values[key])
+    try:
+        return cls(**kwargs)
+    except FEInputError as exc:
+        named = [k for k in kwargs if k in str(exc)] or list(kwargs)
+        where = sorted({sources.get(prefix + k, LIBRARY) for k in named})
+        raise ConfigError(f"{', '.join(where)}: {prefix.rstrip('.') or 'scenario'}: "
+                          f"{exc}") from exc
+
+
+def build_config(scenario_path=None, overrides=None, *, material_path=None,
+                 calibration_path=None):
+    """The InsertionConfig of every entry point: library defaults < material file <
+    calibration file < scenario file `scenario_path` < `overrides` ({dotted field: SI value},
+    e.g. {'iop_pa': 2000.0, 'material.a_pa': 3e5}; None = not given). The material and
+    calibration files default to the bundled config/ ones."""
+    values = {f"{k}": v for k, v in _layer(InsertionConfig, InsertionConfig(), LIBRARY).items()}
+    sources = {}
+    for source, layer in config_layers(scenario_path, overrides, material_path,
+                                       calibration_path):
+        values.update(layer)
+        sources.update(dict.fromkeys(layer, source))
+    return _construct(InsertionConfig, values, sources)
 
 
 def load_insertion_config(path=None, **overrides):
-    """InsertionConfig from an optional YAML file (scalar keys of InsertionConfig plus the
-    mappings material, geometry, keratome) and keyword overrides (SI units)."""
-    from corneal_cut_sim.scenario.eye_mesh import EyeGeometry
-    from corneal_cut_sim.scenario.insertion import InsertionConfig
-    from corneal_cut_sim.scenario.keratome import Keratome
-    data = dict(_read_yaml(path, "scenario config")) if path is not None else {}
-    if not isinstance(data, dict):
-        raise FEInputError(f"scenario config {path} must be a mapping of key: value")
-    nested = {"material": CorneaMaterial, "geometry": EyeGeometry, "keratome": Keratome}
-    kwargs = {}
-    from corneal_cut_sim.scenario.insertion import PROVISIONAL_FAILURE_STRESS_PA
-    material_data = dict(_read_yaml(config_dir() / "cornea_material.yaml", "material config"))
-    # the strengths fitted by `calibrate` (config/calibration.yaml), where the material file
-    # leaves them open (A = .inf, sigma_c = 0); A falls back to the provisional value
-    from corneal_cut_sim.calibration import calibrated_strengths
-    fitted = calibrated_strengths()
-    if not math.isfinite(float(material_data.get("failure_stress_pa", math.inf))):
-        material_data["failure_stress_pa"] = fitted.get("failure_stress_pa",
-                                                        PROVISIONAL_FAILURE_STRESS_PA)
-    if not material_data.get("cutting_stress_pa") and "cutting_stress_pa" in fitted:
-        material_data["cutting_stress_pa"] = fitted["cutting_stress_pa"]
-    if "material" in data:
-        material_data.update(data.pop("material") or {})
-    for key, cls in nested.items():
-        sub = material_data if key == "material" else data.pop(key, None)
-        if sub is not None:
-            kwargs[key] = cls(**_checked_values(cls, sub, f"{path or 'defaults'}: {key}"))
-    if "mesh" in data and not isinstance(data["mesh"], str):
-        raise FEInputError(f"mesh in {path} must be a preset name")
-    mesh = data.pop("mesh", None)
-    kwargs.update(_checked_values(InsertionConfig, data, f"scenario config {path}"))
-    if mesh is not None:
-        kwargs["mesh"] = mesh
-    kwargs.update(overrides)
-    if "half" in kwargs:
-        kwargs["half"] = bool(kwargs["half"])
-    return InsertionConfig(**kwargs)
+    """:func:`build_config` with the scenario file `path` and keyword overrides of top-level
+    InsertionConfig fields (SI; a dataclass value for material, geometry or keratome
+    overrides that whole section; None = not given)."""
+    flat = {}
+    for key, value in overrides.items():
+        if dataclasses.is_dataclass(value):
+            flat.update(_layer(InsertionConfig, {key: value}, "overrides"))
+        else:
+            flat[key] = value
+    return build_config(path, flat)
 
 
 def load_material(path=None):
-    """CorneaMaterial from a YAML mapping (default: config/cornea_material.yaml).
-
-    Unknown keys, values of the wrong type and invalid constants raise FEInputError naming the key.
-    """
-    path = Path(path) if path is not None else config_dir() / "cornea_material.yaml"
-    data = _read_yaml(path, "material config")
-    return CorneaMaterial(**_checked_values(CorneaMaterial, data, f"material config {path}"))
+    """CorneaMaterial from the library defaults and one material YAML mapping (default:
+    config/cornea_material.yaml), without calibration. ConfigError names the file and key."""
+    path = Path(path) if path is not None else config_dir() / MATERIAL_FILE
+    source = f"material file {path}"
+    values = _layer(CorneaMaterial, CorneaMaterial(), LIBRARY)
+    given = _layer(CorneaMaterial, read_mapping(path, "material file"), source)
+    values.update(given)
+    return _construct(CorneaMaterial, values, dict.fromkeys(given, source))

@@ -23,6 +23,7 @@ The physics is :mod:`corneal_cut_sim.scenario.session`; the checks are
 """
 import collections
 import dataclasses
+import json
 import math
 import sys
 import threading
@@ -40,83 +41,41 @@ from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
-from corneal_cut_sim import markers
+from corneal_cut_sim import interface, markers
+from corneal_cut_sim.config import build_config, plain
+from corneal_cut_sim.errors import InputError
 from corneal_cut_sim.fe.errors import FEInputError, InstabilityError
 from corneal_cut_sim.node_checks import (REASONS, LatencyWindow, PoseGate, PoseRejected,
                                          PoseSample, stamp_to_ns, wrench_about)
-from corneal_cut_sim.units import mm_s_to_m_s, mmhg_to_pa
 
-POSE_TOPIC = "/keratome/measured_cp"
-WRENCH_TOPIC = "/keratome/tissue_cf"
-MARKER_TOPIC = "/cornea/markers"
-DIAGNOSTICS_TOPIC = "/diagnostics"
-RESET_SERVICE = "~/reset"
-POSE_TYPE = "geometry_msgs/msg/PoseStamped"
+POSE_TOPIC = interface.POSE.name
+WRENCH_TOPIC = interface.WRENCH.name
+MARKER_TOPIC = interface.MARKERS.name
+DIAGNOSTICS_TOPIC = interface.DIAGNOSTICS.name
+RESET_SERVICE = interface.RESET.name
+POSE_TYPE = interface.POSE.type
+
+
+def qos_profile(qos):
+    """rclpy QoSProfile of an :class:`interface.Qos` (KEEP_LAST)."""
+    return QoSProfile(reliability=ReliabilityPolicy[qos.reliability.upper()],
+                      history=HistoryPolicy.KEEP_LAST, depth=qos.depth,
+                      durability=DurabilityPolicy[qos.durability.upper()])
+
 
 #: best effort (matches reliable and best-effort publishers), deep history for bursts
-POSE_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST,
-                      depth=1000, durability=DurabilityPolicy.VOLATILE)
-WRENCH_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
-                        depth=100, durability=DurabilityPolicy.VOLATILE)
-MARKER_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
-                        depth=1, durability=DurabilityPolicy.VOLATILE)
-DIAGNOSTICS_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
-                             history=HistoryPolicy.KEEP_LAST, depth=10,
-                             durability=DurabilityPolicy.VOLATILE)
+POSE_QOS = qos_profile(interface.POSE.qos)
+WRENCH_QOS = qos_profile(interface.WRENCH.qos)
+MARKER_QOS = qos_profile(interface.MARKERS.qos)
+DIAGNOSTICS_QOS = qos_profile(interface.DIAGNOSTICS.qos)
 
 #: an unchanged tissue state is republished this often (s) instead of at marker_rate_hz
 MARKER_KEEPALIVE_S = 1.0
 
-# name: (default, description, (min, max) or choices or a constraint in words, read_only)
-PARAMETERS = {
-    "iop_mmhg": (15.0, "intraocular pressure on the posterior surface (mmHg; SI inside)",
-                 (0.0, 60.0), True),
-    "mesh": ("realtime", "corneal mesh preset", ("realtime", "refined", "paper"), True),
-    "material.a_pa": (0.22e6, "Eq. 1 stress scale a (Pa)", (1e3, 1e8), True),
-    "material.b": (32.88, "Eq. 1 exponent b (-)", (1e-3, 500.0), True),
-    "material.failure_stress_pa": (0.0, "Eq. 4 failure stress A (Pa), the puncture; 0 = the "
-                                          "library's (provisional 1 MPa)",
-                                   (0.0, 1e10), True),
-    "material.cutting_stress_pa": (0.0, "edge resistance sigma_c (J/m^3 = Pa): work of Eq. 4's "
-                                        "blade-edge cut per unit volume; 0 = the library's "
-                                        "(config/calibration.yaml)",
-                                   (0.0, 1e10), True),
-    "material.puncture_length_m": (0.0, "radius of the nonlocal stress average the puncture "
-                                         "(A) is checked on (m); 0 = the library's",
-                                   (0.0, 0.01), True),
-    "material.cutting_rise_m": (0.0, "rise of the edge traction to its peak (m); 0 = the "
-                                      "library's", (0.0, 0.01), True),
-    "material.cutting_release_m": (0.0, "release of the edge traction after its peak (m); "
-                                         "0 = the library's", (0.0, 0.01), True),
-    "material.poisson": (0.49, "small-strain Poisson's ratio (-)", (0.0, 0.4999), True),
-    "material.fracture_energy_j_m2": (0.0, "crack-band fracture energy (J/m^2); 0 = instant "
-                                           "Eq. 4 deletion", (0.0, 1e4), True),
-    "frame_id": ("eye", "frame of the input poses and of every output (wrench, markers)",
-                 None, True),
-    "wrench_reference": ("frame_origin", "point the published moment is taken about: "
-                                         "frame_origin (REP-103) or blade_tip",
-                         ("frame_origin", "blade_tip"), True),
-    "max_blade_speed_mm_s": (10.0, "fastest blade-tip speed accepted between two poses (mm/s)",
-                             (1e-3, 1e4), False),
-    "max_angular_speed_rad_s": (2.0, "fastest blade rotation accepted between two poses (rad/s)",
-                                (1e-3, 1e3), False),
-    "quaternion_tolerance": (1e-4, "largest accepted | |q| - 1 | of the pose orientation (-)",
-                             (1e-12, 0.1), False),
-    "max_time_gap_s": (0.1, "the model advances at most this long between two poses; a longer "
-                            "pause in the input is skipped (s)", (1e-4, 10.0), False),
-    "queue_capacity": (100, "poses waiting for the solver before new ones are rejected "
-                            "(queue_full)", (1, 100000), True),
-    "marker_rate_hz": (20.0, "rate of /cornea/markers (Hz); 0 = off", (0.0, 100.0), True),
-    "diagnostics_rate_hz": (1.0, "rate of /diagnostics (Hz)", (0.1, 100.0), True),
-    "marker_stress_min_pa": (1e3, "von Mises stress drawn blue (Pa, log scale)", (1.0, 1e9), True),
-    "marker_stress_max_pa": (1e6, "von Mises stress drawn red (Pa, log scale)", (1.0, 1e10), True),
-    "solver_threads": (0, "numba threads of the FE step; 0 = numba's default", (0, 256), True),
-    "rerun_path": ("", "write a rerun recording of the node's state (force, wrench, meshes at "
-                       "marker_rate_hz) to this .rrd file; '' = off (needs rerun-sdk)",
-                   "a writable .rrd path, or '' (off)", True),
-    "rerun_spawn": (False, "also stream the rerun recording to a viewer started now",
-                    "true or false", True),
-}
+#: name: (default, description, (min, max) or choices or a constraint in words, read_only), as
+#: declared to ROS; from :data:`interface.PARAMETERS`
+PARAMETERS = {p.name: (p.default, p.ros_description(), p.ros_bounds(), p.read_only)
+              for p in interface.PARAMETERS.values()}
 
 
 def _descriptor(name, default, description, bounds, read_only):
@@ -151,22 +110,12 @@ class _Snapshot:
     blade: tuple
 
 
-#: material parameters whose 0 means "the library's value" (calibrated or configured)
-_LIBRARY_DEFAULT_IF_ZERO = ("failure_stress_pa", "cutting_stress_pa", "cutting_rise_m",
-                            "cutting_release_m", "puncture_length_m")
-
-
 def session_config(params):
-    """InsertionConfig from the node parameters (dict name -> value; SI after the mmHg edge)."""
-    from corneal_cut_sim.config import load_insertion_config
-    base = load_insertion_config()
-    given = {k: params[f"material.{k}"] for k in ("a_pa", "b", "poisson", "fracture_energy_j_m2")}
-    for k in _LIBRARY_DEFAULT_IF_ZERO:  # 0 = keep the library's (calibrated) value
-        given[k] = params[f"material.{k}"] or getattr(base.material, k)
-    material = dataclasses.replace(base.material, **given)
-    # poses may leave the symmetry plane: always the whole eye
-    return dataclasses.replace(base, iop_pa=mmhg_to_pa(params["iop_mmhg"]),
-                               mesh=params["mesh"], material=material, half=False)
+    """InsertionConfig from the node parameters (dict name -> value, node units): the config
+    files' scenario with the set physics parameters over it (unset ones keep the files'
+    value, :func:`interface.config_overrides`), always the whole eye (poses may leave the
+    symmetry plane)."""
+    return build_config(overrides={**interface.config_overrides(params), "half": False})
 
 
 class CuttingNode(Node):
@@ -181,23 +130,25 @@ class CuttingNode(Node):
             self.declare_parameter(name, default,
                                    _descriptor(name, default, description, bounds, read_only))
             self.p[name] = self.get_parameter(name).value
-        for name, (_, _, bounds, _) in PARAMETERS.items():
-            if isinstance(bounds, tuple) and isinstance(bounds[0], str) \
-                    and self.p[name] not in bounds:
-                raise FEInputError(f"parameter {name} must be one of {list(bounds)}, "
-                                   f"got {self.p[name]!r}")
+        for name, prm in interface.PARAMETERS.items():
+            prm.resolve(self.p[name])  # InputError outside its bounds or choices
         if not self.p["marker_stress_min_pa"] < self.p["marker_stress_max_pa"]:
             raise FEInputError("parameter marker_stress_min_pa must be below marker_stress_max_pa")
         self.frame_id = self.p["frame_id"]
-        self.gate = PoseGate(self.frame_id, mm_s_to_m_s(self.p["max_blade_speed_mm_s"]),
+        speed = interface.PARAMETERS["max_blade_speed_mm_s"]
+        self.gate = PoseGate(self.frame_id, speed.to_si(self.p["max_blade_speed_mm_s"]),
                              self.p["max_angular_speed_rad_s"], self.p["quaternion_tolerance"],
                              self.p["max_time_gap_s"])
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
+        self.config = session_config(self.p)
+        self.get_logger().info("scenario: " + json.dumps(
+            {"parameters": interface.parameter_values(self.config), "config": plain(self.config)},
+            sort_keys=True))
         if session is None:
             from corneal_cut_sim.scenario.session import CuttingSession
             t0 = time.perf_counter()
-            session = CuttingSession(session_config(self.p))
+            session = CuttingSession(self.config)
             self.get_logger().info(f"pressurised eye built in {time.perf_counter() - t0:.1f} s: "
                                    f"{len(session.mesh.elems)} elements, "
                                    f"IOP {self.p['iop_mmhg']:g} mmHg, mesh {self.p['mesh']}")
@@ -305,15 +256,14 @@ class CuttingNode(Node):
     # -- parameters ---------------------------------------------------------------------
     def _on_set_parameters(self, params):
         from rcl_interfaces.msg import SetParametersResult
-        gate_keys = {"max_blade_speed_mm_s": ("max_speed_m_s", mm_s_to_m_s),
-                     "max_angular_speed_rad_s": ("max_angular_speed_rad_s", float),
-                     "quaternion_tolerance": ("quaternion_tol", float),
-                     "max_time_gap_s": ("max_time_gap_s", float)}
+        gate_keys = {"max_blade_speed_mm_s": "max_speed_m_s",
+                     "max_angular_speed_rad_s": "max_angular_speed_rad_s",
+                     "quaternion_tolerance": "quaternion_tol", "max_time_gap_s": "max_time_gap_s"}
         with self._model_lock:  # the worker reads the gate under this lock
             for prm in params:
                 if prm.name in gate_keys:
-                    attr, conv = gate_keys[prm.name]
-                    setattr(self.gate, attr, conv(prm.value))
+                    setattr(self.gate, gate_keys[prm.name],
+                            float(interface.PARAMETERS[prm.name].to_si(prm.value)))
                     self.p[prm.name] = prm.value
         return SetParametersResult(successful=True)
 
@@ -592,7 +542,7 @@ def main(args=None):
     try:
         try:
             node = CuttingNode()
-        except (FEInputError, InstabilityError, InvalidParameterValueException,
+        except (InputError, FEInputError, InstabilityError, InvalidParameterValueException,
                 InvalidParameterTypeException) as exc:
             print(f"cutting_node: error: {exc}", file=sys.stderr)
             return 2

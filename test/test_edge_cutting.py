@@ -24,8 +24,8 @@ def _block(failure_stress=1e6, points=3, t_end=0.3, every=0.005, release=0.13e-3
                   contact_points_per_edge=points,
                   bodies=[RigidBody(list(zip(pts, nrm)), (0.0, 0.0, -V), tip0,
                                     cutting_planes=k.cutting_planes)])
-    mat = CorneaMaterial(failure_stress_pa=failure_stress, cutting_release_m=release,
-                         cutting_rise_m=rise)
+    mat = CorneaMaterial(failure_stress_pa=failure_stress, cutting_stress_pa=failure_stress,
+                         cutting_release_m=release, cutting_rise_m=rise)
     model = build_model(mesh, mat, loads, mass_scale_factor=1e4)
     s = ExplicitSolver(model, damping=1e3)
     forces = []

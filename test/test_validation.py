@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from corneal_cut_sim import calibration, validation
+from corneal_cut_sim.config import calibrated_strengths
 from corneal_cut_sim.scenario.insertion import InsertionConfig
 from corneal_cut_sim.units import mmhg_to_pa
 
@@ -97,11 +98,9 @@ def test_calibration_file_round_trip(tmp_path):
     path = calibration.write_calibration(res, "realtime", str(tmp_path / "cal.yaml"))
     text = open(path).read()
     assert text.startswith("# Fitted by `corneal-cut-sim calibrate --mesh realtime`")
-    assert calibration.calibrated_strengths(path) == pytest.approx(
+    assert calibrated_strengths(path) == pytest.approx(
         {"failure_stress_pa": 0.55e6, "cutting_stress_pa": 1.234e6})
-    assert calibration.calibrated_cutting_stress(path) == pytest.approx(1.234e6)
-    assert calibration.calibrated_cutting_stress(str(tmp_path / "missing.yaml")) is None
-    assert calibration.calibrated_strengths(str(tmp_path / "missing.yaml")) == {}
+    assert calibrated_strengths(str(tmp_path / "missing.yaml")) == {}
 
 
 def test_validate_cli_on_a_short_grid(tmp_path, capsys):

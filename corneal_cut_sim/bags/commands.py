@@ -15,19 +15,16 @@ def cmd_make_bags(args):
     from corneal_cut_sim.bags.writer import make_bags
     from corneal_cut_sim.config import load_insertion_config
     from corneal_cut_sim.fe.errors import FEInputError
-    from corneal_cut_sim.units import mm_s_to_m_s
+    from corneal_cut_sim.units import mm_s_to_m_s, mm_to_m
     try:
         velocities = _floats(args.velocities_mm_s, "--velocities-mm-s")
         if not velocities or not all(v > 0 for v in velocities):
             raise FEInputError(f"--velocities-mm-s must be positive, got {args.velocities_mm_s!r}")
         if not args.rate_hz > 0:
             raise FEInputError(f"--rate-hz must be positive, got {args.rate_hz}")
-        overrides = {}
-        if args.travel_mm is not None:
-            overrides["travel_m"] = args.travel_mm * 1e-3
-        if args.hold_s is not None:
-            overrides["hold_s"] = args.hold_s
-        cfg = load_insertion_config(args.config, **overrides)
+        cfg = load_insertion_config(
+            args.config, travel_m=None if args.travel_mm is None else mm_to_m(args.travel_mm),
+            hold_s=args.hold_s)
         retract = None if args.retract_mm_s is None else mm_s_to_m_s(args.retract_mm_s)
         paths = make_bags(args.out, cfg, [mm_s_to_m_s(v) for v in velocities],
                           rate_hz=args.rate_hz, storage=args.storage, retract_m_s=retract)
@@ -46,6 +43,8 @@ def cmd_replay(args):
 
 def add_subcommands(sub):
     """Add `make-bags` and `replay` to the CLI's subparsers."""
+    from corneal_cut_sim.scenario.insertion import InsertionConfig
+    from corneal_cut_sim.units import m_to_mm
     mb = sub.add_parser("make-bags", help="rosbag2 bags of commanded insertions at 1 and 2 mm/s")
     mb.add_argument("--out", required=True, help="folder for the bags (one per velocity)")
     mb.add_argument("--rate-hz", type=float, default=1000.0, help="pose rate (Hz)")
@@ -53,9 +52,13 @@ def add_subcommands(sub):
     mb.add_argument("--config", default=None,
                     help="scenario YAML (SI units), as for simulate; sets the geometry, travel, hold")
     mb.add_argument("--velocities-mm-s", default="1,2", help="insertion speeds (mm/s), one bag each")
+    lib = InsertionConfig()  # the library defaults, the scenario's unless --config sets them
     mb.add_argument("--travel-mm", type=float, default=None,
-                    help="insertion depth after first contact (mm; default 3.5 or the config's)")
-    mb.add_argument("--hold-s", type=float, default=None, help="hold before retracting (s)")
+                    help="insertion depth after first contact (mm; default: the scenario's, as "
+                         f"for simulate: {m_to_mm(lib.travel_m):g} mm unless --config sets it)")
+    mb.add_argument("--hold-s", type=float, default=None,
+                    help=f"hold before retracting (s; default: the scenario's, {lib.hold_s:g} s "
+                         "unless --config sets it)")
     mb.add_argument("--retract-mm-s", type=float, default=None,
                     help="retract speed (mm/s; default the insertion speed)")
     mb.set_defaults(func=cmd_make_bags)

@@ -40,6 +40,7 @@ from corneal_cut_sim.bags.summary import (DIAGNOSTICS_TOPIC, MARKERS_TOPIC, RECO
                                           WRENCH_TOPIC,
                                           ReplayResult, Wrench, diagnostic_values, rejected_total)
 from corneal_cut_sim.bags.writer import CLOCK_TOPIC, POSE_TOPIC, SCENARIO_KEY, AtomicBag, typestore
+from corneal_cut_sim.interface import MEASURED_CF, node_arguments, parameter_values
 
 #: custom_data key of an output bag that holds only part of the replay
 PARTIAL_KEY = "corneal_cut_sim.partial"
@@ -51,31 +52,13 @@ def default_node_command(node_args=()):
             "-p", "use_sim_time:=true", *node_args]
 
 
-#: node parameters that carry the physics of a scenario: node name -> InsertionConfig path
-SCENARIO_PARAMETERS = {"iop_mmhg": "iop_pa", "mesh": "mesh", "material.a_pa": "material.a_pa",
-                       "material.b": "material.b",
-                       "material.failure_stress_pa": "material.failure_stress_pa",
-                       "material.poisson": "material.poisson",
-                       "material.fracture_energy_j_m2": "material.fracture_energy_j_m2"}
-
-
 def scenario_node_args(scenario):
     """Node arguments (``-p name:=value`` ...) that give the node the physics of `scenario` (an
-    InsertionConfig, or its dict as make-bags stores it): IOP, mesh and material. The rest of
-    the scenario (mass scaling, damping, contact, geometry) the node takes from the library
-    defaults, as `simulate` does unless its config file says otherwise."""
-    from corneal_cut_sim.bags.writer import _plain
-    from corneal_cut_sim.units import pa_to_mmhg
-    data = _plain(scenario) if not isinstance(scenario, dict) else scenario
-    args = []
-    for name, path in SCENARIO_PARAMETERS.items():
-        value = data
-        for part in path.split("."):
-            value = value[part]
-        if name == "iop_mmhg":
-            value = pa_to_mmhg(value)
-        args += ["-p", f"{name}:={value!r}" if not isinstance(value, str) else f"{name}:={value}"]
-    return args
+    InsertionConfig, or its dict as make-bags stores it): every parameter of
+    :data:`corneal_cut_sim.interface.PHYSICS` (IOP, mesh, material, geometry, keratome, mass
+    scaling, damping, contact, friction), in the node's units. KeyError names a field the
+    scenario lacks."""
+    return node_arguments(parameter_values(scenario))
 
 
 class _Recorder:
@@ -496,7 +479,7 @@ def _record(args, result):
     try:
         measured = read_measured(args.bag)
     except Exception as exc:  # noqa: BLE001 - the bag was read once already; report, go on
-        print(f"warning: cannot read /keratome/measured_cf from {args.bag}: {exc}",
+        print(f"warning: cannot read {MEASURED_CF.name} from {args.bag}: {exc}",
               file=sys.stderr)
         measured = []
     try:

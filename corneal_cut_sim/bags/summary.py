@@ -7,14 +7,12 @@ import numpy as np
 
 from corneal_cut_sim.analysis.features import extract_pqrst
 from corneal_cut_sim.bags.writer import stamp_ns, typestore
+from corneal_cut_sim.interface import DIAGNOSTICS, MARKERS, WRENCH
 from corneal_cut_sim.scenario.keratome import quaternion_to_matrix
 
-WRENCH_TOPIC = "/keratome/tissue_cf"
-MARKERS_TOPIC = "/cornea/markers"
-DIAGNOSTICS_TOPIC = "/diagnostics"
-RECORDED_TYPES = {WRENCH_TOPIC: "geometry_msgs/msg/WrenchStamped",
-                  MARKERS_TOPIC: "visualization_msgs/msg/MarkerArray",
-                  DIAGNOSTICS_TOPIC: "diagnostic_msgs/msg/DiagnosticArray"}
+WRENCH_TOPIC, MARKERS_TOPIC, DIAGNOSTICS_TOPIC = WRENCH.name, MARKERS.name, DIAGNOSTICS.name
+#: the node's topics a replay records: name -> message type
+RECORDED_TYPES = {t.name: t.type for t in (WRENCH, MARKERS, DIAGNOSTICS)}
 
 
 @dataclass

@@ -9,9 +9,9 @@ import numpy as np
 
 from corneal_cut_sim.bags.summary import RECORDED_TYPES, MARKERS_TOPIC
 from corneal_cut_sim.bags.writer import stamp_ns, typestore
+from corneal_cut_sim.interface import MEASURED_CF
 
-MEASURED_TOPIC = "/keratome/measured_cf"
-MEASURED_TYPE = "geometry_msgs/msg/WrenchStamped"
+MEASURED_TOPIC, MEASURED_TYPE = MEASURED_CF.name, MEASURED_CF.type
 TRIANGLE_LIST = 11
 ADD = 0
 

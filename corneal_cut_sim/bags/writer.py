@@ -14,16 +14,15 @@ import shutil
 import tempfile
 from pathlib import Path
 
-import numpy as np
 import yaml
 
 from corneal_cut_sim.bags.errors import BagError
 from corneal_cut_sim.bags.trajectory import DEFAULT_START_NS, commanded_insertion
+from corneal_cut_sim.config import plain
+from corneal_cut_sim.interface import CLOCK, POSE
 
-POSE_TOPIC = "/keratome/measured_cp"
-CLOCK_TOPIC = "/clock"
-POSE_TYPE = "geometry_msgs/msg/PoseStamped"
-CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
+POSE_TOPIC, POSE_TYPE = POSE.name, POSE.type
+CLOCK_TOPIC, CLOCK_TYPE = CLOCK.name, CLOCK.type
 #: custom_data keys in the bag metadata
 SCENARIO_KEY = "corneal_cut_sim.scenario"
 TRAJECTORY_KEY = "corneal_cut_sim.trajectory"
@@ -110,18 +109,9 @@ class AtomicBag:
         return False
 
 
-def _plain(obj):
-    """dataclasses -> dicts of plain Python scalars (for YAML)."""
-    if dataclasses.is_dataclass(obj):
-        return {f.name: _plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
-    if isinstance(obj, (np.floating, np.integer, np.bool_)):
-        return obj.item()
-    return obj
-
-
 def scenario_yaml(cfg):
     """The InsertionConfig as YAML (SI units) in the format of `simulate --config`."""
-    return yaml.safe_dump(_plain(cfg), sort_keys=True)
+    return yaml.safe_dump(plain(cfg), sort_keys=True)
 
 
 def write_insertion_bag(path, cfg, rate_hz=1000.0, storage="mcap", retract_m_s=None,

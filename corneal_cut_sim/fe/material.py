@@ -49,24 +49,25 @@ class CorneaMaterial:
     """Material constants, SI units.
 
     a_pa: Eq. 1 stress scale a (Pa); b: Eq. 1 exponent b (-); poisson: small-strain Poisson's
-    ratio (-); density_kg_m3 (kg/m^3); failure_stress_pa: Eq. 4 von Mises failure stress A (Pa);
-    equivalent_strain: 'paper' (Eq. 3 as printed) or 'von_mises'. fracture_energy_j_m2: energy
-    per unit cut area released while an element that reached A softens to deletion (crack-band
-    regularisation); 0 deletes at once, as in the paper's Eq. 4. cutting_stress_pa: the
-    tissue's resistance to the blade's edges: the work (J/m^3 = Pa) the edges do per unit
-    volume of tissue they cut through (Eq. 4 on the edge traction of embedded contact points,
-    see fe.model.Loads); 0 = the same as A. cutting_rise_m: the edge's penetration (m) over
-    which a point's traction rises to its peak (0: at once, at the contact stiffness);
-    cutting_release_m: the further penetration (m) over which it falls back to zero, when the
-    point is cut (the cohesive process zone). They fix the cohesive law of a point of spacing
-    s: peak force 2 cutting_stress_pa s^3 / (rise + release), so that the work per unit volume
-    and the lengths of the law are the same on every mesh (a gradual rise and a release longer
-    than the spacing make the cut front advance smoothly instead of in stick-slip bursts).
-    puncture_length_m: radius (m) of the nonlocal average of the von Mises stress that the
-    puncture (A) is checked on, where the blade meets embedded points: the singular stress
-    under a sharp tip, taken element by element, reaches A sooner the finer the mesh; its
-    average over a fixed material volume does not (nonlocal regularisation); 0 = each
-    element's own stress.
+    ratio (-); density_kg_m3 (kg/m^3); failure_stress_pa: Eq. 4 von Mises failure stress A (Pa),
+    inf (the default): the tissue never fails; equivalent_strain: 'paper' (Eq. 3 as printed) or
+    'von_mises'. fracture_energy_j_m2: energy per unit cut area released while an element that
+    reached A softens to deletion (crack-band regularisation); 0 deletes at once, as in the
+    paper's Eq. 4. cutting_stress_pa: the tissue's resistance to the blade's edges, sigma_c: the
+    work (J/m^3 = Pa) the edges do per unit volume of tissue they cut through (Eq. 4 on the edge
+    traction of embedded contact points, see fe.model.Loads); inf (the default): the edges
+    never cut. cutting_rise_m: the edge's penetration (m) over which a point's traction rises to
+    its peak (0: at once, at the contact stiffness); cutting_release_m: the further penetration
+    (m) over which it falls back to zero, when the point is cut (the cohesive process zone).
+    They fix the cohesive law of a point of spacing s: peak force 2 cutting_stress_pa s^3 /
+    (rise + release), so that the work per unit volume and the lengths of the law are the same
+    on every mesh (a gradual rise and a release longer than the spacing make the cut front
+    advance smoothly instead of in stick-slip bursts). puncture_length_m: radius (m) of the
+    nonlocal average of the von Mises stress that the puncture (A) is checked on, where the
+    blade meets embedded points: the singular stress under a sharp tip, taken element by
+    element, reaches A sooner the finer the mesh; its average over a fixed material volume does
+    not (nonlocal regularisation); 0 = each element's own stress. The defaults are the
+    library's; the scenario's values come from the config files (corneal_cut_sim.config).
     """
 
     a_pa: float = 0.22e6
@@ -76,7 +77,7 @@ class CorneaMaterial:
     failure_stress_pa: float = math.inf
     equivalent_strain: str = "paper"
     fracture_energy_j_m2: float = 0.0
-    cutting_stress_pa: float = 0.0
+    cutting_stress_pa: float = math.inf
     cutting_rise_m: float = 0.0
     cutting_release_m: float = 1.0e-3
     puncture_length_m: float = 0.0
@@ -121,8 +122,8 @@ class CorneaMaterial:
 
     @property
     def edge_resistance_pa(self):
-        """Resistance to the blade's edges (J/m^3 = Pa): cutting_stress_pa, or A if that is 0."""
-        return self.cutting_stress_pa or self.failure_stress_pa
+        """Resistance to the blade's edges sigma_c (J/m^3 = Pa): cutting_stress_pa."""
+        return self.cutting_stress_pa
 
     @property
     def r(self):

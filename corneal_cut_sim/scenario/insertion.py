@@ -25,9 +25,9 @@ from corneal_cut_sim.scenario.keratome import Keratome
 from corneal_cut_sim.scenario.session import CuttingSession
 from corneal_cut_sim.units import PA_PER_MMHG, mmhg_to_pa, pa_to_mmhg
 
-#: Eq. 4 failure stress A (puncture): provisional, the paper states neither A nor a puncture
-#: force; `calibrate` fits the edge resistance instead (the paper's cutting forces)
-PROVISIONAL_FAILURE_STRESS_PA = 1.0e6
+#: library default of the Eq. 4 failure stress A (puncture) and the edge resistance sigma_c:
+#: provisional (the paper states neither); config/calibration.yaml holds the fitted values
+PROVISIONAL_STRENGTH_PA = 1.0e6
 
 CSV_HEADER = ("time_s,insertion_m,force_x_n,force_y_n,force_z_n,torque_x_nm,torque_y_nm,"
               "torque_z_nm,axial_force_n,deleted_elements,kinetic_energy_j,internal_energy_j")
@@ -35,7 +35,8 @@ CSV_HEADER = ("time_s,insertion_m,force_x_n,force_y_n,force_z_n,torque_x_nm,torq
 
 @dataclass
 class InsertionConfig:
-    """Everything a run needs, SI units."""
+    """Everything a run needs, SI units. The defaults are the library's, the lowest layer of
+    the scenario a run uses (:func:`corneal_cut_sim.config.build_config`)."""
 
     velocity_m_s: float = 2e-3
     iop_pa: float = mmhg_to_pa(15.0)
@@ -44,7 +45,8 @@ class InsertionConfig:
     geometry: EyeGeometry = field(default_factory=EyeGeometry)
     keratome: Keratome = field(default_factory=Keratome)
     material: CorneaMaterial = field(
-        default_factory=lambda: CorneaMaterial(failure_stress_pa=PROVISIONAL_FAILURE_STRESS_PA))
+        default_factory=lambda: CorneaMaterial(failure_stress_pa=PROVISIONAL_STRENGTH_PA,
+                                               cutting_stress_pa=PROVISIONAL_STRENGTH_PA))
     entry_x_m: float = -3e-3
     angle_deg: float = 90.0
     approach_m: float = 0.2e-3
