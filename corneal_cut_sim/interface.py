@@ -237,14 +237,15 @@ def config_overrides(values):
 
 def parameter_values(scenario):
     """{physics parameter name: node value (ROS-typed, node units)} of a scenario: an
-    InsertionConfig or its plain dict as make-bags stores it. KeyError names a missing field."""
+    InsertionConfig or its plain dict as make-bags stores it. A field the scenario lacks (a
+    bag of an older version) is left out: unset, the node takes the config files' value."""
     out = {}
     for name, p in PHYSICS.items():
         try:
-            value = p.from_si(_get(scenario, p.field))
-        except (KeyError, AttributeError):
-            raise KeyError(p.field) from None
-        out[name] = type(p.default)(value)
+            value = _get(scenario, p.field)
+        except (KeyError, AttributeError, TypeError):
+            continue
+        out[name] = type(p.default)(p.from_si(value))
     return out
 
 

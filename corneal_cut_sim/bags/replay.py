@@ -40,7 +40,7 @@ from corneal_cut_sim.bags.summary import (DIAGNOSTICS_TOPIC, MARKERS_TOPIC, RECO
                                           WRENCH_TOPIC,
                                           ReplayResult, Wrench, diagnostic_values, rejected_total)
 from corneal_cut_sim.bags.writer import CLOCK_TOPIC, POSE_TOPIC, SCENARIO_KEY, AtomicBag, typestore
-from corneal_cut_sim.interface import MEASURED_CF, node_arguments, parameter_values
+from corneal_cut_sim.interface import MEASURED_CF, PHYSICS, node_arguments, parameter_values
 
 #: custom_data key of an output bag that holds only part of the replay
 PARTIAL_KEY = "corneal_cut_sim.partial"
@@ -56,9 +56,27 @@ def scenario_node_args(scenario):
     """Node arguments (``-p name:=value`` ...) that give the node the physics of `scenario` (an
     InsertionConfig, or its dict as make-bags stores it): every parameter of
     :data:`corneal_cut_sim.interface.PHYSICS` (IOP, mesh, material, geometry, keratome, mass
-    scaling, damping, contact, friction), in the node's units. KeyError names a field the
-    scenario lacks."""
+    scaling, damping, contact, friction), in the node's units; a field the scenario lacks is
+    left unset (the node's config files supply it)."""
     return node_arguments(parameter_values(scenario))
+
+
+def bag_scenario_node_args(bag, log=None):
+    """:func:`scenario_node_args` of the scenario make-bags stored in `bag` (a PoseBag); says
+    through log which physics fields it lacks. BagError if it holds no scenario."""
+    scenario = bag.scenario()
+    if not isinstance(scenario, dict):
+        raise BagError(f"bag {bag.path} holds no scenario (custom_data {SCENARIO_KEY!r}): it "
+                       "was not made by make-bags")
+    try:
+        args = scenario_node_args(scenario)
+    except (TypeError, ValueError) as exc:
+        raise BagError(f"bag {bag.path}: its stored scenario is malformed: {exc}") from exc
+    missing = sorted(set(PHYSICS) - set(parameter_values(scenario)))
+    if missing and log:
+        log(f"replay: the bag's scenario lacks {', '.join(missing)}: the node takes them from "
+            "its config files")
+    return args
 
 
 class _Recorder:
@@ -243,14 +261,7 @@ def replay(bag_path, out_path, rate=1.0, fast=False, in_process=False, storage=N
         raise BagError(f"--rate must be positive, got {rate!r}")
     bag = read_pose_bag(bag_path, topic=pose_topic)
     if bag_scenario:
-        scenario = bag.scenario()
-        if not scenario:
-            raise BagError(f"bag {bag.path} holds no scenario (custom_data "
-                           f"{SCENARIO_KEY!r}): it was not made by make-bags")
-        try:
-            node_args = scenario_node_args(scenario) + list(node_args)
-        except (KeyError, TypeError, ValueError) as exc:
-            raise BagError(f"bag {bag.path}: its stored scenario lacks {exc}") from exc
+        node_args = bag_scenario_node_args(bag, log) + list(node_args)
     out_path = Path(out_path)
     storage = storage or bag.storage
     if out_path.exists():
