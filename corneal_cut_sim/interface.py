@@ -11,7 +11,6 @@ takes its value from the config files (material, calibration); :func:`config_ove
 the sentinel to "not given" at the node's edge, the only place it is read. Units: SI, except
 ``iop_mmhg`` (mmHg) and ``max_blade_speed_mm_s`` (mm/s), converted by :mod:`corneal_cut_sim.units`.
 """
-import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable

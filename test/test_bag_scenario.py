@@ -106,3 +106,14 @@ def test_every_physics_field_of_the_bag_reaches_the_node(tmp_path, monkeypatch):
             a, b = a[part], b[part]
         assert a == (pytest.approx(b, rel=1e-15) if isinstance(b, float) else b), name
     assert report["config"]["half"] is False
+
+
+def test_node_refuses_a_set_physics_parameter_out_of_range():
+    """-1 is unset; any other value outside the table's range stops the node (exit 2)."""
+    import subprocess
+    import sys
+    r = subprocess.run(R.default_node_command(["-p", "material.a_pa:=-0.5",
+                                               "-r", "__node:=cutting_node_bad_a"]),
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2, r.stderr[-2000:]
+    assert "material.a_pa must lie in [1000, 1e+08] Pa, got -0.5" in r.stderr

@@ -78,8 +78,9 @@ def add_subcommands(sub):
                     help="extra argument for the node process (repeatable), e.g. "
                          "--node-arg=--ros-args --node-arg=-p --node-arg=iop_mmhg:=18.0")
     rp.add_argument("--bag-scenario", action="store_true",
-                    help="start the node with the IOP, mesh and material stored in the bag by "
-                         "make-bags (default: the node's own parameters)")
+                    help="start the node with the physics stored in the bag by make-bags (every "
+                         "physics parameter: IOP, mesh, material, geometry, keratome, mass "
+                         "scaling, damping, contact; default: the node's own parameters)")
     rp.add_argument("--timeout-s", type=float, default=120.0,
                     help="give up when the node answers nothing for this long (s)")
     from corneal_cut_sim.recording import add_cli_args as add_rerun_args
