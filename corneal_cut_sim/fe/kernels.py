@@ -4,14 +4,15 @@ Array shapes (nn nodes, ne elements, nq quadrature points, nf facets, nb prescri
     x, v, X (nn, 3) m, m/s; conn (ne, 8); dndx (ne, nq, 8, 3) 1/m; wdet (ne, nq) m^3;
     gamma (ne, 4, 8) hourglass vectors (unused when nq == 8); fe (ne, 8, 3) N per element;
     node_ptr (nn+1,), node_elem, node_local (8 ne,): CSR map node -> (element, local node).
-Sign convention: m a = f_ext - f_int.
+Sign convention: m a = f_ext - f_int. Arguments come grouped: model (read-only), data in, data
+out (updated in place).
 """
 import math
 
 import numpy as np
 from numba import njit, prange
 
-from corneal_cut_sim.fe.material import hencky_stress
+from corneal_cut_sim.fe.material import P_FAIL, hencky_stress
 
 # status codes returned by advance()
 OK, INVERTED, DT_ABOVE_STABLE, NONFINITE, MAX_STEPS = 0, 1, 2, 3, 4
@@ -24,17 +25,19 @@ N_CK = 6
 
 
 @njit(parallel=True, cache=True)
-def element_forces(x, X, v, dt_prev, conn, dndx, wdet, gamma, hg_scale, char_len, rho_e,
-                   alive, params, fe, e_int, e_strain, sig_vm, dt_e, frames, fail_stress, eps_f,
-                   dmg, eps0):
+def element_forces(X, conn, dndx, wdet, gamma, hg_scale, char_len, rho_e, params, eps_f,
+                   elem_failure,
+                   x, v, dt_prev, alive,
+                   fe, frames, e_int, e_strain, sig_vm, dt_e, dmg, eps0):
     """Internal force of every live element into fe; energies, von Mises stress, stable step.
 
     Updates e_int (ne,) by the trapezoidal work of the element forces over the last step
     (displacement v * dt_prev), e_strain (ne,) to the stored energy W V + hourglass energy,
     sig_vm (ne,) to the largest von Mises Cauchy stress over quadrature points and dt_e (ne,) to
     the element's critical step. frames (ne, nq, 9) holds the principal directions of C of the
-    last evaluation, the eigen-solver's warm start (identity initially). Failure: once the
-    undamaged von Mises stress reaches fail_stress, the onset strain goes to eps0 (ne,) (< 0:
+    last evaluation, the eigen-solver's warm start (identity initially). Failure (only if
+    elem_failure, else the elements never fail): once the undamaged von Mises stress reaches
+    A = params[P_FAIL], the onset strain goes to eps0 (ne,) (< 0:
     no onset yet) and the damage dmg (ne,), never decreasing, is set so that the equivalent
     stress softens linearly, (1 - dmg) sig_vm = A (1 - (eps_vm - eps0) / eps_f), reaching 1 at
     eps0 + eps_f (dissipation A eps_f / 2 per unit volume); forces, stored energy, sig_vm and
@@ -42,6 +45,7 @@ def element_forces(x, X, v, dt_prev, conn, dndx, wdet, gamma, hg_scale, char_len
     """
     ne = conn.shape[0]
     nq = dndx.shape[1]
+    fail_stress = params[P_FAIL] if elem_failure else np.inf
     dt_min = np.inf
     n_inv = 0
     first_inv = ne
@@ -225,7 +229,9 @@ def interp(t, ts, vs):
 
 
 @njit(cache=True)
-def delete_failed(v, conn, elem_mass, dmg, alive, node_nalive, mass, fe, e_int, en):
+def delete_failed(conn, elem_mass,
+                  dmg, e_int,
+                  v, alive, node_nalive, mass, fe, en):
     """Delete live elements whose damage reached 1 (paper Eq. 4; see element_forces).
 
     Removes their force and lumped mass; a node left with no live element becomes free (mass 0,
@@ -302,8 +308,9 @@ def _react(body_wrench, b, f0, f1, f2, a0, a1, a2):
 
 
 @njit(cache=True)
-def add_rigid_contact(x, v, mass, t, nodes, body_ptr, plane_p, plane_n, body_v, body_ref, k_pen,
-                      mu, v_eps, f_ext, body_wrench):
+def add_rigid_contact(nodes, body_ptr, k_pen, mu, v_eps,
+                      x, v, mass, t, plane_p, plane_n, body_v, body_ref,
+                      f_ext, body_wrench):
     """Penalty contact of ``nodes`` with translating rigid convex bodies; regularised Coulomb
     friction.
 
@@ -374,10 +381,10 @@ def check_breach(sig_vm, centres, centroid, volume, radius, fail_stress, clock):
 
 
 @njit(cache=True)
-def add_embedded_contact(x, v, mass, t, conn, alive, dmg, cpt_elem, cpt_n, cpt_cap,
-                         cpt_law, k_pt, node_k, n_per_elem, body_ptr, plane_p,
-                         plane_n, plane_cuts, body_v, body_ref, mu, v_eps, cpt_cut, cpt_gmax,
-                         elem_ncut, clock, f_ext, body_wrench):
+def add_embedded_contact(conn, cpt_elem, cpt_n, cpt_cap, cpt_law, k_pt, node_k, n_per_elem,
+                         body_ptr, plane_cuts, mu, v_eps,
+                         x, v, mass, t, alive, plane_p, plane_n, body_v, body_ref, clock,
+                         dmg, cpt_cut, cpt_gmax, elem_ncut, f_ext, body_wrench):
     """Penalty contact of material points embedded in elements with the rigid convex bodies,
     and cutting of those points at the blade's edges (paper Eq. 4 on the edge traction).
 

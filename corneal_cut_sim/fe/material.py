@@ -39,9 +39,10 @@ from corneal_cut_sim.fe.errors import FEInputError
 
 KAPPA = {"paper": 2.0 / 3.0, "von_mises": math.sqrt(2.0) / 3.0}
 
-# layout of the flat parameter vector passed to kernels
-P_A, P_B, P_R, P_K, P_G0 = 0, 1, 2, 3, 4
-N_PARAMS = 5
+# layout of the flat parameter vector passed to kernels: the constitutive constants, the
+# failure stress A (Pa) and the puncture's nonlocal radius (m)
+P_A, P_B, P_R, P_K, P_G0, P_FAIL, P_PUNCTURE = 0, 1, 2, 3, 4, 5, 6
+N_PARAMS = 7
 
 
 @dataclass(frozen=True)
@@ -153,6 +154,7 @@ class CorneaMaterial:
         p = np.zeros(N_PARAMS)
         p[P_A], p[P_B], p[P_R] = self.a_pa, self.b, self.r
         p[P_K], p[P_G0] = self.bulk_modulus, self.shear_modulus0
+        p[P_FAIL], p[P_PUNCTURE] = self.failure_stress_pa, self.puncture_length_m
         return p
 
 

@@ -1,4 +1,4 @@
-"""HexMesh: hex8 nodes, connectivity, node sets and surface facet sets; generators and checks."""
+"""HexMesh: hex8 nodes, connectivity, node, facet and element sets; generators and checks."""
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -15,12 +15,14 @@ class HexMesh:
     elems: (ne, 8) node indices in the hex8 numbering of :mod:`hex8`.
     node_sets: name -> (k,) node indices.
     facet_sets: name -> (nf, 2) rows of (element, local face 0..5); outward normals.
+    elem_sets: name -> (k,) element indices.
     """
 
     nodes: np.ndarray
     elems: np.ndarray
     node_sets: dict = field(default_factory=dict)
     facet_sets: dict = field(default_factory=dict)
+    elem_sets: dict = field(default_factory=dict)
 
     @property
     def n_nodes(self):
@@ -46,10 +48,13 @@ def box_mesh(nx, ny, nz, size=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0)):
     xs = origin[0] + np.linspace(0.0, lx, nx + 1)
     ys = origin[1] + np.linspace(0.0, ly, ny + 1)
     zs = origin[2] + np.linspace(0.0, lz, nz + 1)
-    return _structured(xs, ys, zs)
+    return structured_mesh(xs, ys, zs)
 
 
-def _structured(xs, ys, zs):
+def structured_mesh(xs, ys, zs):
+    """Hex8 mesh of the tensor grid xs x ys x zs (increasing node coordinates, m): element
+    (i, j, k) between xs[i..i+1], ys[j..j+1], zs[k..k+1], numbered with k fastest. Node and
+    facet sets as in :func:`box_mesh`."""
     nx, ny, nz = len(xs) - 1, len(ys) - 1, len(zs) - 1
     gx, gy, gz = np.meshgrid(xs, ys, zs, indexing="ij")
     nodes = np.stack([gx.ravel(), gy.ravel(), gz.ravel()], axis=1)
@@ -75,7 +80,7 @@ def cylinder_sector_mesh(r_in, r_out, n_r, n_theta, n_z, height, angle=np.pi / 2
 
     Node sets: inner, outer, theta0, theta1, z0, z1. Facet sets: inner, outer.
     """
-    grid = _structured(np.linspace(r_in, r_out, n_r + 1), np.linspace(0.0, angle, n_theta + 1),
+    grid = structured_mesh(np.linspace(r_in, r_out, n_r + 1), np.linspace(0.0, angle, n_theta + 1),
                        np.linspace(0.0, height, n_z + 1))
     r, th, z = grid.nodes.T
     grid.nodes = np.stack([r * np.cos(th), r * np.sin(th), z], axis=1)

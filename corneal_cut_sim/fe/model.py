@@ -4,6 +4,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from corneal_cut_sim.fe.bundles import ModelArrays
 from corneal_cut_sim.fe.errors import FEInputError
 from corneal_cut_sim.fe.hex8 import (hourglass_vectors, lumped_mass_weights, mean_gradient,
                                      reference_gradients, XI)
@@ -73,53 +74,25 @@ class Loads:
 
 @dataclass
 class Model:
-    """Flat arrays of a hex8 model (shapes in :mod:`kernels`). Built by :func:`build_model`."""
+    """A hex8 model, built by :func:`build_model`: the mesh, the material, the integration rule,
+    the kernels' read-only arrays (:class:`bundles.ModelArrays`, also read as attributes of the
+    model: ``model.dndx``) and the rigid bodies' placement at t = 0 (plane_p, plane_n (npl, 3),
+    body_v, body_ref (nb, 3); the solver's state starts from them)."""
 
     mesh: HexMesh
     material: CorneaMaterial
     rule: str
-    params: np.ndarray
-    dndx: np.ndarray
-    wdet: np.ndarray
-    volume: np.ndarray
-    gamma: np.ndarray
-    hg_scale: np.ndarray
-    char_len: np.ndarray
-    rho_e: np.ndarray
-    elem_mass: np.ndarray
-    node_ptr: np.ndarray
-    node_elem: np.ndarray
-    node_local: np.ndarray
-    facets: np.ndarray
-    facet_elem: np.ndarray
-    facet_p: np.ndarray
-    f_nodal: np.ndarray
-    load_t: np.ndarray
-    load_v: np.ndarray
-    bc_dofs: np.ndarray
-    bc_vals: np.ndarray
-    bc_t: np.ndarray
-    bc_v: np.ndarray
-    eps_f: np.ndarray
-    contact_nodes: np.ndarray
-    body_ptr: np.ndarray
+    arrays: ModelArrays
     plane_p: np.ndarray
     plane_n: np.ndarray
     body_v: np.ndarray
     body_ref: np.ndarray
-    contact_stiffness: float
-    friction: float
-    friction_v_eps: float
-    cpt_elem: np.ndarray = None
-    cpt_n: np.ndarray = None
-    cpt_cap: np.ndarray = None
-    cpt_law: np.ndarray = None
-    cpt_k: float = 0.0
-    cpt_node_k: np.ndarray = None
-    cpt_per_elem: int = 1
-    breach_centres: np.ndarray = None
-    centroid: np.ndarray = None
-    plane_cuts: np.ndarray = None
+
+    def __getattr__(self, name):
+        arrays = self.__dict__.get("arrays")
+        if arrays is not None and name in ModelArrays._fields:
+            return getattr(arrays, name)
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 
     @property
     def mass_scaling(self):
@@ -256,21 +229,23 @@ def build_model(mesh, material, loads=None, rule="reduced", hourglass=0.05,
     # a dof named twice keeps its last definition
     _, last = np.unique(bc_dofs[::-1], return_index=True)
     keep = np.sort(bc_dofs.size - 1 - last)
-    return Model(mesh=mesh, material=material, rule=rule, params=material.params(), dndx=dndx,
-                 wdet=wdet, volume=volume, gamma=np.ascontiguousarray(gamma), hg_scale=hg_scale,
-                 char_len=char_len, rho_e=rho_e, elem_mass=elem_mass, node_ptr=node_ptr,
-                 node_elem=node_elem, node_local=node_local, facets=np.concatenate(fac),
-                 facet_elem=np.concatenate(fel), facet_p=np.concatenate(fp), f_nodal=f_nodal,
-                 load_t=load_t, load_v=load_v, bc_dofs=bc_dofs[keep], bc_vals=bc_vals[keep],
-                 bc_t=bc_t, bc_v=bc_v, eps_f=_softening_strain(material, volume),
-                 contact_nodes=contact_nodes, body_ptr=body_ptr,
-                 plane_p=plane_p, plane_n=plane_n, body_v=body_v, body_ref=body_ref,
-                 contact_stiffness=k_pen, cpt_elem=cpt_elem, cpt_n=cpt_n, cpt_cap=cpt_cap,
-                 cpt_law=cpt_law, cpt_k=cpt_k, cpt_node_k=cpt_node_k,
-                 cpt_per_elem=int(loads.contact_points_per_edge) ** 3,
-                 plane_cuts=plane_cuts, breach_centres=np.unique(cpt_elem),
-                 centroid=np.ascontiguousarray(coords.mean(axis=1)),
-                 friction=float(loads.friction), friction_v_eps=float(loads.friction_v_eps))
+    arrays = ModelArrays(
+        X=nodes.copy(), conn=elems, dndx=dndx, wdet=wdet, gamma=np.ascontiguousarray(gamma),
+        hg_scale=hg_scale, char_len=char_len, rho_e=rho_e, elem_mass=elem_mass, volume=volume,
+        centroid=np.ascontiguousarray(coords.mean(axis=1)), node_ptr=node_ptr,
+        node_elem=node_elem, node_local=node_local,
+        params=material.params(), eps_f=_softening_strain(material, volume),
+        facets=np.concatenate(fac), facet_elem=np.concatenate(fel), facet_p=np.concatenate(fp),
+        f_nodal=f_nodal, load_t=load_t, load_v=load_v,
+        bc_dofs=bc_dofs[keep], bc_vals=bc_vals[keep], bc_t=bc_t, bc_v=bc_v,
+        contact_nodes=contact_nodes, body_ptr=body_ptr, plane_cuts=plane_cuts,
+        contact_stiffness=k_pen, friction=float(loads.friction),
+        friction_v_eps=float(loads.friction_v_eps),
+        cpt_elem=cpt_elem, cpt_n=cpt_n, cpt_cap=cpt_cap, cpt_law=cpt_law, cpt_k=cpt_k,
+        cpt_node_k=cpt_node_k, cpt_per_elem=int(loads.contact_points_per_edge) ** 3,
+        breach_centres=np.unique(cpt_elem))
+    return Model(mesh=mesh, material=material, rule=rule, arrays=arrays, plane_p=plane_p,
+                 plane_n=plane_n, body_v=body_v, body_ref=body_ref)
 
 
 def _embedded_points(mesh, loads, contact_nodes, k_pen, volume):
@@ -282,14 +257,13 @@ def _embedded_points(mesh, loads, contact_nodes, k_pen, volume):
     name, m = loads.contact_elem_set, loads.contact_points_per_edge
     if name is None:
         return np.zeros(0, np.int64), np.zeros((0, 8)), np.zeros(0), 0.0, node_k
-    sets = getattr(mesh, "elem_sets", None) or {}
-    if name not in sets:
-        raise FEInputError(f"unknown element set {name!r}; known: {sorted(sets)}")
+    if name not in mesh.elem_sets:
+        raise FEInputError(f"unknown element set {name!r}; known: {sorted(mesh.elem_sets)}")
     if not (isinstance(m, (int, np.integer)) and 1 <= m <= 8):
         raise FEInputError(f"contact_points_per_edge must be an integer in 1-8, got {m!r}")
     # jittered grid: one point at a reproducible random place in each of the m^3 sub-cells, so
     # that the blade's edge does not meet whole rows of points at once
-    elems = np.asarray(sets[name], dtype=np.int64)
+    elems = np.asarray(mesh.elem_sets[name], dtype=np.int64)
     g = -1.0 + 2.0 * np.arange(m) / m
     corner = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
     rng = np.random.default_rng(12345)

@@ -4,6 +4,7 @@ import math
 import numpy as np
 
 from corneal_cut_sim.fe import kernels as K
+from corneal_cut_sim.fe.bundles import Controls, State
 from corneal_cut_sim.fe.errors import FEInputError, InstabilityError
 from corneal_cut_sim.fe.stepper import advance
 
@@ -14,7 +15,8 @@ class ExplicitSolver:
     damping: mass-proportional damping alpha (1/s). adaptive_dr: replace it by Underwood's
     adaptive dynamic-relaxation damping (quasi-static solves). dt_max: upper bound of the
     adaptive step (s). dt_fixed: a fixed step (s), which must stay below the stable limit.
-    safety: fraction of the critical step used.
+    safety: fraction of the critical step used. The state (:class:`bundles.State`, allocated
+    by :meth:`reset`) is ``self.state``; its arrays are also attributes: ``solver.x``.
     """
 
     def __init__(self, model, damping=0.0, adaptive_dr=False, dt_max=math.inf, dt_fixed=0.0,
@@ -39,53 +41,48 @@ class ExplicitSolver:
     def reset(self):
         """Back to the reference configuration at rest, all elements alive, t = 0."""
         m = self.model
-        nn, ne = m.mesh.n_nodes, m.mesh.n_elems
-        self.x = np.ascontiguousarray(m.mesh.nodes, dtype=np.float64).copy()
-        self.X = self.x.copy()
-        self.v = np.zeros((nn, 3))
-        self.v_old = np.zeros((nn, 3))
-        self.alive = np.ones(ne, dtype=np.uint8)
-        self.node_nalive = np.diff(m.node_ptr).astype(np.int64)
-        self.mass = np.zeros(nn)
-        np.add.at(self.mass, m.mesh.elems.ravel(), m.elem_mass.ravel())
-        self.fe = np.zeros((ne, 8, 3))
-        self.f_int = np.zeros((nn, 3))
-        self.f_int_prev = np.zeros((nn, 3))
-        self.dx_prev = np.zeros((nn, 3))
-        self.f_ext = np.zeros((nn, 3))
-        self.react = np.zeros(m.bc_dofs.size)
-        self.e_int = np.zeros(ne)
-        self.e_strain = np.zeros(ne)
-        self.sig_vm = np.zeros(ne)
-        self.dt_e = np.full(ne, np.inf)
-        self.frames = np.tile(np.eye(3).ravel(), (ne, m.dndx.shape[1], 1))
-        self.body_wrench = np.zeros((m.body_v.shape[0], 6))
-        self.body_impulse = np.zeros((m.body_v.shape[0], 6))  # time integral of body_wrench
-        self.dmg = np.zeros(ne)
-        self.eps0 = np.full(ne, -1.0)
-        self.cpt_cut = np.zeros(m.cpt_elem.shape[0], dtype=np.uint8)
-        self.elem_ncut = np.zeros(ne, dtype=np.int64)
-        self.cpt_gmax = np.zeros(m.cpt_elem.shape[0])
-        # rigid-body geometry is state: a pose-driven body is moved by set_body_motion
-        self.plane_p, self.plane_n = m.plane_p.copy(), m.plane_n.copy()
-        self.body_v, self.body_ref = m.body_v.copy(), m.body_ref.copy()
-        self.en = np.zeros(K.N_EN)
-        self.clock = np.zeros(K.N_CK)
+        nn, ne, nb = m.mesh.n_nodes, m.mesh.n_elems, m.body_v.shape[0]
+        mass = np.zeros(nn)
+        np.add.at(mass, m.conn.ravel(), m.elem_mass.ravel())
+        self.state = State(
+            x=m.X.copy(), v=np.zeros((nn, 3)), v_old=np.zeros((nn, 3)),
+            dx_prev=np.zeros((nn, 3)), mass=mass,
+            alive=np.ones(ne, dtype=np.uint8), node_nalive=np.diff(m.node_ptr).astype(np.int64),
+            fe=np.zeros((ne, 8, 3)), frames=np.tile(np.eye(3).ravel(), (ne, m.dndx.shape[1], 1)),
+            e_int=np.zeros(ne), e_strain=np.zeros(ne), sig_vm=np.zeros(ne),
+            dt_e=np.full(ne, np.inf), dmg=np.zeros(ne), eps0=np.full(ne, -1.0),
+            f_int=np.zeros((nn, 3)), f_int_prev=np.zeros((nn, 3)), f_ext=np.zeros((nn, 3)),
+            react=np.zeros(m.bc_dofs.size),
+            cpt_cut=np.zeros(m.cpt_elem.shape[0], dtype=np.uint8),
+            cpt_gmax=np.zeros(m.cpt_elem.shape[0]), elem_ncut=np.zeros(ne, dtype=np.int64),
+            plane_p=m.plane_p.copy(), plane_n=m.plane_n.copy(), body_v=m.body_v.copy(),
+            body_ref=m.body_ref.copy(), body_wrench=np.zeros((nb, 6)),
+            body_impulse=np.zeros((nb, 6)), en=np.zeros(K.N_EN), clock=np.zeros(K.N_CK))
 
-    _STATE = ("x", "v", "v_old", "alive", "node_nalive", "mass", "fe", "f_int", "f_int_prev",
-              "dx_prev", "f_ext", "react", "e_int", "e_strain", "sig_vm", "dt_e", "frames",
-              "body_wrench", "body_impulse", "dmg", "eps0", "cpt_cut", "cpt_gmax", "elem_ncut", "plane_p", "plane_n", "body_v",
-              "body_ref", "en",
-              "clock")
+    def __getattr__(self, name):
+        state = self.__dict__.get("state")
+        if state is not None and name in State._fields:
+            return getattr(state, name)
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
+    def __setattr__(self, name, value):
+        if name in State._fields:
+            raise AttributeError(f"{name} is a state array: update it in place ({name}[...] = ...)")
+        super().__setattr__(name, value)
+
+    @property
+    def X(self):
+        """Reference coordinates (nn, 3) m."""
+        return self.model.X
 
     def snapshot(self):
         """A copy of the whole state (dict of arrays), for :meth:`restore`."""
-        return {k: getattr(self, k).copy() for k in self._STATE}
+        return {k: a.copy() for k, a in self.state._asdict().items()}
 
     def restore(self, snap):
         """Put back a state taken by :meth:`snapshot` (copied, so it can be restored again)."""
-        for k in self._STATE:
-            getattr(self, k)[...] = snap[k]
+        for k, a in self.state._asdict().items():
+            a[...] = snap[k]
 
     # -- stepping -------------------------------------------------------------------------
     def advance_to(self, t_end, max_steps=10**9, hold_time=math.inf):
@@ -94,26 +91,9 @@ class ExplicitSolver:
         Raises InstabilityError / FEInputError on failure."""
         if math.isnan(t_end) or (math.isinf(t_end) and max_steps >= 10**9):
             raise FEInputError(f"t_end must be finite unless max_steps bounds the run, got {t_end!r}")
-        m = self.model
-        status, info = advance(
-            # model (read-only)
-            self.X, m.mesh.elems, m.dndx, m.wdet, m.gamma, m.hg_scale, m.char_len, m.rho_e,
-            m.elem_mass, m.node_ptr, m.node_elem, m.node_local, m.facets, m.facet_elem,
-            m.facet_p, m.f_nodal, m.load_t, m.load_v, m.bc_dofs, m.bc_vals, m.bc_t, m.bc_v,
-            m.contact_nodes, m.body_ptr, self.plane_p, self.plane_n, self.body_v, self.body_ref,
-            m.contact_stiffness, m.friction, m.friction_v_eps, m.cpt_elem, m.cpt_n, m.cpt_cap,
-            m.cpt_law, m.cpt_k, m.cpt_node_k, m.cpt_per_elem, m.plane_cuts,
-            m.breach_centres, m.centroid, m.volume, m.material.puncture_length_m, m.params,
-            m.material.failure_stress_pa, self.damping, self.adaptive_dr, self.dt_max,
-            self.dt_fixed, self.safety,
-            # state (updated in place)
-            self.x, self.v, self.v_old, self.mass, self.alive, self.node_nalive, self.fe,
-            self.f_int, self.f_int_prev, self.dx_prev, self.f_ext, self.react, self.e_int,
-            self.e_strain, self.sig_vm, self.dt_e, self.frames, m.eps_f, self.dmg, self.eps0,
-            self.cpt_cut, self.cpt_gmax, self.elem_ncut, self.body_wrench, self.body_impulse, self.en,
-            self.clock,
-            # control
-            float(t_end), int(max_steps), float(hold_time))
+        controls = Controls(self.damping, self.adaptive_dr, self.dt_max, self.dt_fixed,
+                            self.safety, float(t_end), int(max_steps), float(hold_time))
+        status, info = advance(self.model.arrays, self.state, controls)
         if status == K.INVERTED:
             raise InstabilityError(f"element {info} inverted (det F <= 0) at t={self.time:.6g} s")
         if status == K.DT_ABOVE_STABLE:
@@ -163,13 +143,16 @@ class ExplicitSolver:
 
     def critical_dt(self):
         """Critical step (s) of the current state (evaluates the element kernel without moving)."""
-        m = self.model
-        fe, e_int = self.fe.copy(), self.e_int.copy()
-        dt, *_ = K.element_forces(self.x, self.X, self.v, 0.0, m.mesh.elems, m.dndx, m.wdet, m.gamma,
-                                m.hg_scale, m.char_len, m.rho_e, self.alive, m.params, fe, e_int,
-                                self.e_strain.copy(), self.sig_vm.copy(), self.dt_e,
-                                self.frames.copy(), np.inf, m.eps_f, self.dmg.copy(),
-                                self.eps0.copy())
+        m, d = self.model, self.state
+        dt, *_ = K.element_forces(
+            # Model
+            m.X, m.conn, m.dndx, m.wdet, m.gamma, m.hg_scale, m.char_len, m.rho_e, m.params,
+            m.eps_f, False,
+            # Data in
+            d.x, d.v, 0.0, d.alive,
+            # Data out (copies: the state is not touched)
+            d.fe.copy(), d.frames.copy(), d.e_int.copy(), d.e_strain.copy(), d.sig_vm.copy(),
+            d.dt_e, d.dmg.copy(), d.eps0.copy())
         return float(dt)
 
     def energies(self):

@@ -1,9 +1,13 @@
 """Central-difference time stepper (numba). One call advances the state to t_end.
 
-Per step n:  f_int^n (element kernel) -> deletion (Eq. 4) -> gather -> f_ext^n (pressure,
-nodal loads, rigid-body contact with friction) -> dt^{n+1/2} from the current tangent stiffness -> velocity update with
-mass-proportional damping alpha (fixed, or adaptive dynamic relaxation by Underwood's Rayleigh
-quotient) -> prescribed dofs -> energies -> x^{n+1} = x^n + dt v^{n+1/2}.
+:func:`advance` takes the three bundles of :mod:`bundles` (m: ModelArrays, d: State, c:
+Controls) and runs the phases of a step, each a small function of them, in order:
+forces (element kernel, f_int^n) -> failure (deletion, Eq. 4; assembly of f_int) -> external
+loads (nodal loads, follower pressure) -> contact (rigid bodies with friction, embedded points
+and their cutting) -> stable step (dt^{n+1/2} from the current tangent stiffness) ->
+integration (velocity with mass-proportional damping alpha, fixed or adaptive dynamic
+relaxation by Underwood's Rayleigh quotient) -> boundary conditions (prescribed dofs,
+reactions) -> energies and x^{n+1} = x^n + dt v^{n+1/2}.
 """
 import math
 
@@ -14,9 +18,8 @@ from corneal_cut_sim.fe.kernels import (CK_ALPHA, CK_DT, CK_DTCRIT, CK_STEPS, CK
                                         DT_ABOVE_STABLE, EN_DAMP, EN_EXT, EN_HG, EN_KIN, INVERTED,
                                         MAX_STEPS, NONFINITE, OK, add_embedded_contact,
                                         add_follower_pressure, add_rigid_contact, check_breach,
-                                        delete_failed,
-                                        element_forces,
-                                        gather_nodal, interp)
+                                        delete_failed, element_forces, gather_nodal, interp)
+from corneal_cut_sim.fe.material import P_FAIL, P_PUNCTURE
 
 
 @njit(parallel=True, cache=True)
@@ -88,116 +91,204 @@ def _rayleigh(mass, f_int, f_int_prev, dx_prev):
 
 
 @njit(parallel=True, cache=True)
-def _external_nodal(f_nodal, lam, f_int, f_int_prev, f_ext):
-    """f_ext <- lam f_nodal; f_int_prev <- f_int."""
-    for n in prange(f_ext.shape[0]):
+def _scaled(a, lam, out):
+    """out <- lam a, two (nn, 3) arrays."""
+    for n in prange(out.shape[0]):
         for i in range(3):
-            f_ext[n, i] = f_nodal[n, i] * lam
-            f_int_prev[n, i] = f_int[n, i]
+            out[n, i] = a[n, i] * lam
+
+
+@njit(parallel=True, cache=True)
+def _copy(a, out):
+    """out <- a, two (nn, 3) arrays."""
+    for n in prange(out.shape[0]):
+        for i in range(3):
+            out[n, i] = a[n, i]
+
+
+
+
+# -- the phases of a step: m ModelArrays (read-only), d State (updated in place), c Controls --
+@njit(cache=True)
+def forces(m, d, dt_prev):
+    """Forces: the element kernel, fe (ne, 8, 3) at the current x, damage on the way. Returns
+    (the elements' critical step s, inverted elements, first inverted, hourglass energy J)."""
+    return element_forces(
+        # Model
+        m.X, m.conn, m.dndx, m.wdet, m.gamma, m.hg_scale, m.char_len, m.rho_e, m.params,
+        m.eps_f, m.cpt_elem.shape[0] == 0,  # embedded points, if any, carry the failure
+        # Data in
+        d.x, d.v, dt_prev, d.alive,
+        # Data out
+        d.fe, d.frames, d.e_int, d.e_strain, d.sig_vm, d.dt_e, d.dmg, d.eps0)
+
+
+@njit(cache=True)
+def failure(m, d):
+    """Failure (Eq. 4): delete the elements whose damage reached 1."""
+    delete_failed(
+        # Model
+        m.conn, m.elem_mass,
+        # Data in
+        d.dmg, d.e_int,
+        # Data out
+        d.v, d.alive, d.node_nalive, d.mass, d.fe, d.en)
+
+
+@njit(cache=True)
+def assemble(m, d):
+    """f_int (nn, 3) from the element forces; f_int_prev keeps the last one."""
+    _copy(d.f_int, d.f_int_prev)
+    gather_nodal(d.fe, m.node_ptr, m.node_elem, m.node_local, d.f_int)
+
+
+@njit(cache=True)
+def external_loads(m, d, t_load):
+    """External loads: f_ext <- nodal loads + follower pressure, scaled by the load amplitude
+    at t_load (s)."""
+    lam = interp(t_load, m.load_t, m.load_v)
+    _scaled(m.f_nodal, lam, d.f_ext)
+    add_follower_pressure(d.x, m.facets, m.facet_elem, m.facet_p, lam, d.alive, d.f_ext)
+
+
+@njit(cache=True)
+def contact(m, d, t):
+    """Contact at time t (s): contact nodes and embedded points against the rigid bodies
+    (penalty, friction), the puncture check and the cutting of the points. Adds to f_ext,
+    sets body_wrench; returns the contact springs' critical step (s), inf without contact."""
+    dt_contact = add_rigid_contact(
+        # Model
+        m.contact_nodes, m.body_ptr, m.contact_stiffness, m.friction, m.friction_v_eps,
+        # Data in
+        d.x, d.v, d.mass, t, d.plane_p, d.plane_n, d.body_v, d.body_ref,
+        # Data out
+        d.f_ext, d.body_wrench)
+    if m.cpt_elem.shape[0] > 0:
+        check_breach(d.sig_vm, m.breach_centres, m.centroid, m.volume, m.params[P_PUNCTURE],
+                     m.params[P_FAIL], d.clock)
+        dt_contact = min(dt_contact, add_embedded_contact(
+            # Model
+            m.conn, m.cpt_elem, m.cpt_n, m.cpt_cap, m.cpt_law, m.cpt_k, m.cpt_node_k,
+            m.cpt_per_elem, m.body_ptr, m.plane_cuts, m.friction, m.friction_v_eps,
+            # Data in
+            d.x, d.v, d.mass, t, d.alive, d.plane_p, d.plane_n, d.body_v, d.body_ref, d.clock,
+            # Data out
+            d.dmg, d.cpt_cut, d.cpt_gmax, d.elem_ncut, d.f_ext, d.body_wrench))
+    return dt_contact
+
+
+@njit(cache=True)
+def stable_step(d, c, dt_elem, dt_contact, t):
+    """Stable step: the critical step of the elements and the contact springs in series (the
+    frequencies add), kept in the clock; the step taken from time t (s) is dt_fixed, or
+    min(dt_max, safety dt_crit), cut to land on t_end. Returns (dt_crit, dt) s."""
+    dt_crit = dt_elem
+    if dt_contact < np.inf:
+        dt_crit = 1.0 / math.sqrt(1.0 / dt_crit ** 2 + 1.0 / dt_contact ** 2)
+    d.clock[CK_DTCRIT] = dt_crit
+    if c.dt_fixed > 0.0:
+        dt = c.dt_fixed
+    else:
+        dt = min(c.dt_max, c.safety * dt_crit)
+    if t + dt > c.t_end:
+        dt = max(c.t_end - t, 1e-3 * dt)
+    return dt_crit, dt
+
+
+@njit(cache=True)
+def integrate(d, c, dt, dt_prev):
+    """Integration: the damping alpha (fixed, or Underwood's adaptive dynamic relaxation from
+    the Rayleigh quotient of the last increment) and v^{n+1/2} by central differences. Returns
+    (alpha 1/s, the mean step dt_avg s, the damping power W)."""
+    dt_avg = dt if dt_prev == 0.0 else 0.5 * (dt + dt_prev)
+    alpha = c.damping
+    if c.adaptive_dr:
+        num, den = _rayleigh(d.mass, d.f_int, d.f_int_prev, d.dx_prev)
+        if den > 0.0 and num > 0.0:
+            alpha = min(2.0 * math.sqrt(num / den), 1.9 / dt)
+        else:
+            alpha = d.clock[CK_ALPHA]
+    d.clock[CK_ALPHA] = alpha
+    pdamp = _update_velocity(d.mass, d.f_ext, d.f_int, d.v, d.v_old, dt_avg, alpha)
+    return alpha, dt_avg, pdamp
+
+
+@njit(cache=True)
+def boundary_conditions(m, d, c, t, dt, dt_avg, alpha, pdamp):
+    """Boundary conditions: prescribed dofs get the velocity that lands exactly on their target
+    at t + dt (s); their reactions and external work. Returns the damping power pdamp (W)
+    corrected for the velocities replaced."""
+    amp = interp(min(t + dt, c.hold_time), m.bc_t, m.bc_v)
+    for j in range(m.bc_dofs.shape[0]):
+        k = m.bc_dofs[j] // 3
+        i = m.bc_dofs[j] % 3
+        vn = (m.X[k, i] + m.bc_vals[j] * amp - d.x[k, i]) / dt
+        vo = d.v_old[k, i]
+        vfree = d.v[k, i]
+        d.v[k, i] = vn
+        mk = d.mass[k]
+        r = (mk * (vn - vo) / dt_avg + alpha * mk * 0.5 * (vn + vo)
+             - (d.f_ext[k, i] - d.f_int[k, i]))
+        d.en[EN_EXT] += 0.5 * (d.react[j] + r) * d.dx_prev[k, i]
+        d.react[j] = r
+        pdamp += 0.25 * alpha * mk * ((vn + vo) ** 2 - (vfree + vo) ** 2)
+    return pdamp
+
+
+@njit(cache=True)
+def finish_step(d, t, dt, dt_avg, pdamp, e_hg):
+    """Bookkeeping of the step from t (s) over dt (s): the bodies' impulse, the energies
+    (kinetic at step n, damping, hourglass), x^{n+1} = x^n + dt v^{n+1/2} and the clock.
+    Returns the kinetic energy (J)."""
+    for b in range(d.body_wrench.shape[0]):
+        for k in range(6):
+            d.body_impulse[b, k] += d.body_wrench[b, k] * dt
+    ke = _kinetic(d.mass, d.v, d.v_old)
+    d.en[EN_KIN] = ke
+    d.en[EN_DAMP] += pdamp * dt_avg
+    d.en[EN_HG] = e_hg
+    _move(d.x, d.v, dt, d.dx_prev)
+    d.clock[CK_T] = t + dt
+    d.clock[CK_DT] = dt
+    d.clock[CK_STEPS] += 1
+    return ke
 
 
 @njit(cache=True, nogil=True)  # the node's executor runs while a worker steps
-def advance(X, conn, dndx, wdet, gamma, hg_scale, char_len, rho_e, elem_mass, node_ptr,
-            node_elem, node_local, facets, facet_elem, facet_p, f_nodal, load_t, load_v,
-            bc_dofs, bc_vals, bc_t, bc_v, contact_nodes, body_ptr, plane_p, plane_n, body_v,
-            body_ref, k_pen, mu, v_eps, cpt_elem, cpt_n, cpt_cap, cpt_law, cpt_k, cpt_node_k,
-            cpt_per_elem, plane_cuts, breach_centres, centroid, volume, breach_radius, params,
-            fail_stress,
-            damping, adaptive_dr, dt_max, dt_fixed, safety,
-            x, v, v_old, mass, alive, node_nalive, fe, f_int, f_int_prev, dx_prev, f_ext, react,
-            e_int, e_strain, sig_vm, dt_e, frames, eps_f, dmg, eps0, cpt_cut, cpt_gmax,
-            elem_ncut, body_wrench, body_impulse, en, clock,
-            t_end, max_steps, hold_time):
-    """Advance the state to time t_end (s) or max_steps steps.
+def advance(m, d, c):
+    """Advance the state d (:class:`bundles.State`) of model m (:class:`bundles.ModelArrays`)
+    to time c.t_end (s) or c.max_steps steps (c: :class:`bundles.Controls`).
 
-    Model arrays are read-only; state arrays (x .. clock) are updated in place. dt_fixed > 0 asks
-    for a fixed step, which must stay below the stable one; otherwise
-    dt = min(dt_max, safety * dt_crit). Returns (status, info): status OK, INVERTED (info = element),
-    DT_ABOVE_STABLE, NONFINITE or MAX_STEPS. Loads and prescribed displacements are evaluated
-    at min(t, hold_time): a quasi-static solve holds them while the clock runs on.
-    body_impulse (nb, 6) accumulates body_wrench * dt (N s, N m s): the wrench's time integral,
-    from which a caller takes the mean wrench over an interval (what a sampled load cell reads).
+    c.dt_fixed > 0 asks for a fixed step, which must stay below the stable one; otherwise
+    dt = min(dt_max, safety * dt_crit). Returns (status, info): status OK, INVERTED (info =
+    element), DT_ABOVE_STABLE, NONFINITE or MAX_STEPS. Loads and prescribed displacements are
+    evaluated at min(t, hold_time): a quasi-static solve holds them while the clock runs on.
+    d.body_impulse (nb, 6) accumulates body_wrench * dt (N s, N m s): the wrench's time
+    integral, from which a caller takes the mean wrench over an interval (what a sampled load
+    cell reads).
     """
-    nb = bc_dofs.shape[0]
     steps = 0
-    # with embedded points the points carry the failure criterion (cut at the edges)
-    bulk_fail = np.inf if cpt_elem.shape[0] > 0 else fail_stress
-    while clock[CK_T] < t_end * (1.0 - 1e-12) - 1e-15:
-        if steps >= max_steps:
+    while d.clock[CK_T] < c.t_end * (1.0 - 1e-12) - 1e-15:
+        if steps >= c.max_steps:
             return MAX_STEPS, steps
-        dt_prev = clock[CK_DT]
-        dt_crit, n_inv, first_inv, e_hg = element_forces(
-            x, X, v, dt_prev, conn, dndx, wdet, gamma, hg_scale, char_len, rho_e, alive, params,
-            fe, e_int, e_strain, sig_vm, dt_e, frames, bulk_fail, eps_f, dmg, eps0)
+        dt_prev = d.clock[CK_DT]
+        dt_elem, n_inv, first_inv, e_hg = forces(m, d, dt_prev)
         if n_inv > 0:
             return INVERTED, first_inv
-        delete_failed(v, conn, elem_mass, dmg, alive, node_nalive, mass, fe, e_int, en)
-        t = clock[CK_T]
-        lam = interp(min(t, hold_time), load_t, load_v)
-        w_ext_old = _dot(f_ext, dx_prev)
-        _external_nodal(f_nodal, lam, f_int, f_int_prev, f_ext)
-        gather_nodal(fe, node_ptr, node_elem, node_local, f_int)
-        add_follower_pressure(x, facets, facet_elem, facet_p, lam, alive, f_ext)
-        dt_contact = add_rigid_contact(x, v, mass, t, contact_nodes, body_ptr, plane_p, plane_n,
-                                       body_v, body_ref, k_pen, mu, v_eps, f_ext, body_wrench)
-        if cpt_elem.shape[0] > 0:
-            check_breach(sig_vm, breach_centres, centroid, volume, breach_radius, fail_stress,
-                         clock)
-            dt_contact = min(dt_contact, add_embedded_contact(
-                x, v, mass, t, conn, alive, dmg, cpt_elem, cpt_n, cpt_cap, cpt_law, cpt_k,
-                cpt_node_k, cpt_per_elem, body_ptr, plane_p, plane_n, plane_cuts,
-                body_v, body_ref, mu, v_eps, cpt_cut, cpt_gmax, elem_ncut, clock, f_ext,
-                body_wrench))
-        if dt_contact < np.inf:  # springs in series with the elements: add the frequencies
-            dt_crit = 1.0 / math.sqrt(1.0 / dt_crit ** 2 + 1.0 / dt_contact ** 2)
+        failure(m, d)
+        assemble(m, d)
+        t = d.clock[CK_T]
+        w_ext_old = _dot(d.f_ext, d.dx_prev)
+        external_loads(m, d, min(t, c.hold_time))
+        dt_contact = contact(m, d, t)
         # trapezoidal external work over the last step, like the element work in e_int
-        en[EN_EXT] += 0.5 * (w_ext_old + _dot(f_ext, dx_prev))
-        # time step
-        clock[CK_DTCRIT] = dt_crit
-        if dt_fixed > 0.0:
-            if dt_fixed > dt_crit:
-                return DT_ABOVE_STABLE, steps
-            dt = dt_fixed
-        else:
-            dt = min(dt_max, safety * dt_crit)
-        if t + dt > t_end:
-            dt = max(t_end - t, 1e-3 * dt)
-        dt_avg = dt if dt_prev == 0.0 else 0.5 * (dt + dt_prev)
-        for b in range(body_wrench.shape[0]):
-            for c in range(6):
-                body_impulse[b, c] += body_wrench[b, c] * dt
-        # damping: fixed alpha, or adaptive dynamic relaxation (Underwood)
-        alpha = damping
-        if adaptive_dr:
-            num, den = _rayleigh(mass, f_int, f_int_prev, dx_prev)
-            if den > 0.0 and num > 0.0:
-                alpha = min(2.0 * math.sqrt(num / den), 1.9 / dt)
-            else:
-                alpha = clock[CK_ALPHA]
-        clock[CK_ALPHA] = alpha
-        pdamp = _update_velocity(mass, f_ext, f_int, v, v_old, dt_avg, alpha)
-        # prescribed dofs: velocity that lands exactly on the target at t + dt; reaction force
-        amp = interp(min(t + dt, hold_time), bc_t, bc_v)
-        for j in range(nb):
-            k = bc_dofs[j] // 3
-            i = bc_dofs[j] % 3
-            vn = (X[k, i] + bc_vals[j] * amp - x[k, i]) / dt
-            vo = v_old[k, i]
-            vfree = v[k, i]
-            v[k, i] = vn
-            m = mass[k]
-            r = m * (vn - vo) / dt_avg + alpha * m * 0.5 * (vn + vo) - (f_ext[k, i] - f_int[k, i])
-            en[EN_EXT] += 0.5 * (react[j] + r) * dx_prev[k, i]
-            react[j] = r
-            pdamp += 0.25 * alpha * m * ((vn + vo) ** 2 - (vfree + vo) ** 2)
-        ke = _kinetic(mass, v, v_old)
-        en[EN_KIN] = ke
-        en[EN_DAMP] += pdamp * dt_avg
-        en[EN_HG] = e_hg
-        _move(x, v, dt, dx_prev)
-        clock[CK_T] = t + dt
-        clock[CK_DT] = dt
-        clock[CK_STEPS] += 1
+        d.en[EN_EXT] += 0.5 * (w_ext_old + _dot(d.f_ext, d.dx_prev))
+        dt_crit, dt = stable_step(d, c, dt_elem, dt_contact, t)
+        if c.dt_fixed > dt_crit:
+            return DT_ABOVE_STABLE, steps
+        alpha, dt_avg, pdamp = integrate(d, c, dt, dt_prev)
+        pdamp = boundary_conditions(m, d, c, t, dt, dt_avg, alpha, pdamp)
+        ke = finish_step(d, t, dt, dt_avg, pdamp, e_hg)
         steps += 1
         if not (math.isfinite(ke) and math.isfinite(dt_crit)):
             return NONFINITE, steps

@@ -23,7 +23,7 @@ import numpy as np
 
 from corneal_cut_sim.fe.errors import FEInputError
 from corneal_cut_sim.fe.hex8 import FACES
-from corneal_cut_sim.fe.mesh import HexMesh, _structured, boundary_facets
+from corneal_cut_sim.fe.mesh import HexMesh, boundary_facets, structured_mesh
 
 
 @dataclass(frozen=True)
@@ -97,10 +97,10 @@ def graded_axis(lo, hi, band_lo, band_hi, fine, coarse, growth):
 
 def _block(inner, outer, n_s, growth_to, n_w):
     """Structured block between an inner polyline (k, 2) and an outer one (k, 2): nodes (k*(n_s+1)*(n_w+1), 3)
-    in (x, y, w) and hex connectivity in the local numbering of fe.mesh._structured."""
+    in (x, y, w) and hex connectivity in the local numbering of fe.mesh.structured_mesh."""
     k = inner.shape[0]
     s = np.linspace(0.0, 1.0, n_s + 1) ** growth_to  # finer next to the inner square
-    grid = _structured(np.arange(k, dtype=float), s, np.linspace(0.0, 1.0, n_w + 1))
+    grid = structured_mesh(np.arange(k, dtype=float), s, np.linspace(0.0, 1.0, n_w + 1))
     i = grid.nodes[:, 0].astype(int)
     ss, w = grid.nodes[:, 1], grid.nodes[:, 2]
     xy = (1.0 - ss)[:, None] * inner[i] + ss[:, None] * outer[i]
@@ -132,7 +132,7 @@ def eye_mesh(geometry=EyeGeometry(), spec="realtime", half=False, inner_fraction
     nw = spec.n_through
     n_s = max(2, int(np.ceil((rd - a) / spec.coarse_m)))
     parts = []
-    core = _structured(gx, gy, np.linspace(0.0, 1.0, nw + 1))
+    core = structured_mesh(gx, gy, np.linspace(0.0, 1.0, nw + 1))
     parts.append((core.nodes, core.elems))
 
     def arc(angles):
@@ -182,9 +182,8 @@ def eye_mesh(geometry=EyeGeometry(), spec="realtime", half=False, inner_fraction
     fw = w[elems[facets[:, 0][:, None], FACES[facets[:, 1]]]]
     facet_sets = {"anterior": facets[np.all(fw >= 1.0 - 1e-12, axis=1)],
                   "posterior": facets[np.all(fw <= 1e-12, axis=1)]}
-    mesh = HexMesh(nodes, elems.astype(np.int64), node_sets, facet_sets)
     c = pnodes[elems].mean(axis=1)  # centroids in disc coordinates
     band = ((c[:, 0] >= spec.band_x0) & (c[:, 0] <= spec.band_x1)
             & (np.abs(c[:, 1]) <= spec.band_half_width))
-    mesh.elem_sets = {"incision": np.flatnonzero(band)}
-    return mesh
+    return HexMesh(nodes, elems.astype(np.int64), node_sets, facet_sets,
+                   {"incision": np.flatnonzero(band)})

@@ -1,0 +1,116 @@
+"""The stepper's arguments as numba-compatible named tuples of flat arrays and scalars.
+
+ModelArrays: read-only, built once by :func:`model.build_model`. State: updated in place by the
+stepper, allocated once per reset by :class:`solver.ExplicitSolver`. Controls: the solver's
+settings and the target of one :func:`stepper.advance` call. Shapes as in :mod:`kernels`
+(np embedded contact points, nc contact nodes, nb rigid bodies, npl their planes, nbc
+prescribed dofs).
+"""
+from typing import NamedTuple
+
+import numpy as np
+
+
+class ModelArrays(NamedTuple):
+    """Read-only model arrays, SI units."""
+
+    # mesh and elements
+    X: np.ndarray            # (nn, 3) m reference coordinates
+    conn: np.ndarray         # (ne, 8) connectivity
+    dndx: np.ndarray         # (ne, nq, 8, 3) 1/m shape-function gradients
+    wdet: np.ndarray         # (ne, nq) m^3 quadrature weights times det J
+    gamma: np.ndarray        # (ne, 4, 8) hourglass vectors
+    hg_scale: np.ndarray     # (ne,) m hourglass stiffness over the tangent shear modulus
+    char_len: np.ndarray     # (ne,) m stable-step length
+    rho_e: np.ndarray        # (ne,) kg/m^3 density used (mass scaling included)
+    elem_mass: np.ndarray    # (ne, 8) kg lumped mass per element node
+    volume: np.ndarray       # (ne,) m^3
+    centroid: np.ndarray     # (ne, 3) m reference centroids
+    node_ptr: np.ndarray     # (nn+1,) CSR node -> (element, local node)
+    node_elem: np.ndarray    # (8 ne,)
+    node_local: np.ndarray   # (8 ne,)
+    # material: the parameter vector (material.P_*) holds every constant the kernels read
+    params: np.ndarray       # (N_PARAMS,)
+    eps_f: np.ndarray        # (ne,) crack-band softening strain
+    # loads
+    facets: np.ndarray       # (nf, 4) follower-pressure facets
+    facet_elem: np.ndarray   # (nf,) their elements
+    facet_p: np.ndarray      # (nf,) Pa nominal pressure
+    f_nodal: np.ndarray      # (nn, 3) N nodal forces
+    load_t: np.ndarray       # (k,) s load amplitude table
+    load_v: np.ndarray       # (k,)
+    # boundary conditions
+    bc_dofs: np.ndarray      # (nbc,) flat dof indices
+    bc_vals: np.ndarray      # (nbc,) m prescribed displacement at amplitude 1
+    bc_t: np.ndarray         # (k,) s prescribed-displacement amplitude table
+    bc_v: np.ndarray         # (k,)
+    # contact
+    contact_nodes: np.ndarray   # (nc,) nodes in contact with the rigid bodies
+    body_ptr: np.ndarray        # (nb+1,) planes of each body
+    plane_cuts: np.ndarray      # (npl,) uint8, 1 for a cutting edge
+    contact_stiffness: float    # N/m per node
+    friction: float             # Coulomb coefficient
+    friction_v_eps: float       # m/s regularising slip speed
+    # embedded contact points (empty without a contact element set)
+    cpt_elem: np.ndarray        # (np,) element of each point
+    cpt_n: np.ndarray           # (np, 8) shape-function values
+    cpt_cap: np.ndarray         # (np,) N peak of the cohesive law
+    cpt_law: np.ndarray         # (np, 2) m penetrations of the peak and of the cut
+    cpt_k: float                # N/m stiffness of a point
+    cpt_node_k: np.ndarray      # (nn,) N/m bound of the contact stiffness each node sees
+    cpt_per_elem: int           # points per element
+    breach_centres: np.ndarray  # (nc,) elements the puncture is checked around
+
+
+class State(NamedTuple):
+    """Solver state, updated in place by the stepper."""
+
+    # kinematics
+    x: np.ndarray            # (nn, 3) m current coordinates
+    v: np.ndarray            # (nn, 3) m/s v^{n+1/2}
+    v_old: np.ndarray        # (nn, 3) m/s v^{n-1/2}
+    dx_prev: np.ndarray      # (nn, 3) m last increment
+    mass: np.ndarray         # (nn,) kg lumped mass of the live elements
+    # elements
+    alive: np.ndarray        # (ne,) uint8
+    node_nalive: np.ndarray  # (nn,) live elements around each node
+    fe: np.ndarray           # (ne, 8, 3) N element forces
+    frames: np.ndarray       # (ne, nq, 9) principal directions of C (eigen-solver warm start)
+    e_int: np.ndarray        # (ne,) J work of the element forces
+    e_strain: np.ndarray     # (ne,) J stored energy
+    sig_vm: np.ndarray       # (ne,) Pa von Mises stress
+    dt_e: np.ndarray         # (ne,) s critical step
+    dmg: np.ndarray          # (ne,) damage 0..1
+    eps0: np.ndarray         # (ne,) onset strain (< 0: none yet)
+    # nodal forces
+    f_int: np.ndarray        # (nn, 3) N
+    f_int_prev: np.ndarray   # (nn, 3) N of the step before
+    f_ext: np.ndarray        # (nn, 3) N
+    react: np.ndarray        # (nbc,) N reactions at the prescribed dofs
+    # embedded contact points
+    cpt_cut: np.ndarray      # (np,) uint8, 1 once cut
+    cpt_gmax: np.ndarray     # (np,) m largest penetration
+    elem_ncut: np.ndarray    # (ne,) cut points per element
+    # rigid bodies (placed by the solver's set_body_motion)
+    plane_p: np.ndarray      # (npl, 3) m plane points at t = 0
+    plane_n: np.ndarray      # (npl, 3) unit outward normals
+    body_v: np.ndarray       # (nb, 3) m/s
+    body_ref: np.ndarray     # (nb, 3) m moment reference at t = 0
+    body_wrench: np.ndarray  # (nb, 6) N, N m on each body
+    body_impulse: np.ndarray  # (nb, 6) N s, N m s: time integral of body_wrench
+    # bookkeeping
+    en: np.ndarray           # (N_EN,) J energies
+    clock: np.ndarray        # (N_CK,) time, step, damping...
+
+
+class Controls(NamedTuple):
+    """Solver settings and the target of one advance call."""
+
+    damping: float      # 1/s mass-proportional damping alpha
+    adaptive_dr: bool   # Underwood's adaptive dynamic relaxation instead of alpha
+    dt_max: float       # s upper bound of the adaptive step
+    dt_fixed: float     # s fixed step (0: adaptive)
+    safety: float       # fraction of the critical step used
+    t_end: float        # s target time
+    max_steps: int      # at most this many steps
+    hold_time: float    # s loads held at their value at this time
