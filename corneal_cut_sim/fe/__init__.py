@@ -7,9 +7,11 @@ Modules, one job each:
     eig3       symmetric 3x3 eigen-decomposition (scalar Jacobi, allocation-free)
     kernels    element force + hourglass + damage, CSR gather, follower pressure, rigid-body
                contact with friction, element deletion
-    stepper    the central-difference time loop (one numba call advances to t_end)
-    model      Model (flat read-only arrays), Loads and RigidBody, built once
-    solver     ExplicitSolver: state arrays, stable step, dynamic relaxation, energies, errors
+    bundles    the stepper's arguments as named tuples: ModelArrays, State, Controls
+    stepper    the central-difference time loop in named phases (one numba call advances to
+               t_end)
+    model      Model (mesh, material, the read-only ModelArrays), Loads and RigidBody, built once
+    solver     ExplicitSolver: the State, stable step, dynamic relaxation, energies, errors
     reference  slow NumPy reference of the internal force, to check the kernels
 """
 from corneal_cut_sim.fe.errors import FEInputError, InstabilityError  # noqa: F401

@@ -37,11 +37,12 @@ def element_forces(X, conn, dndx, wdet, gamma, hg_scale, char_len, rho_e, params
     the element's critical step. frames (ne, nq, 9) holds the principal directions of C of the
     last evaluation, the eigen-solver's warm start (identity initially). Failure (only if
     elem_failure, else the elements never fail): once the undamaged von Mises stress reaches
-    A = params[P_FAIL], the onset strain goes to eps0 (ne,) (< 0:
-    no onset yet) and the damage dmg (ne,), never decreasing, is set so that the equivalent
+    A = params[P_FAIL], the onset strain goes to eps0 (ne,) (< 0: no onset yet) and the
+    damage dmg (ne,), never decreasing, is set so that the equivalent
     stress softens linearly, (1 - dmg) sig_vm = A (1 - (eps_vm - eps0) / eps_f), reaching 1 at
     eps0 + eps_f (dissipation A eps_f / 2 per unit volume); forces, stored energy, sig_vm and
-    the stable-step modulus are scaled by (1 - dmg). eps_f[e] = 0 gives dmg = 1 at onset. Returns (dt_min, n_inverted, first_inverted, hourglass energy).
+    the stable-step modulus are scaled by (1 - dmg). eps_f[e] = 0 gives dmg = 1 at onset.
+    Returns (dt_min, n_inverted, first_inverted, hourglass energy).
     """
     ne = conn.shape[0]
     nq = dndx.shape[1]
