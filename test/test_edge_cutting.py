@@ -83,8 +83,8 @@ def _drive_one_point(points, rise, nx=10, sigma_c=1e6, release=0.13e-3, samples=
     loads = Loads(contact_set="none", contact_elem_set="band", contact_points_per_edge=points,
                   bodies=[RigidBody(list(zip(pts, nrm)), (0.0, 0.0, 0.0), np.zeros(3),
                                     cutting_planes=k.cutting_planes)])
-    mat = CorneaMaterial(failure_stress_pa=sigma_c, cutting_rise_m=rise,
-                         cutting_release_m=release)
+    mat = CorneaMaterial(failure_stress_pa=sigma_c, cutting_stress_pa=sigma_c,
+                         cutting_rise_m=rise, cutting_release_m=release)
     m = build_model(mesh, mat, loads)
     x = np.ascontiguousarray(mesh.nodes, float)
     p = m.cpt_elem.size // 2
@@ -105,10 +105,10 @@ def _drive_one_point(points, rise, nx=10, sigma_c=1e6, release=0.13e-3, samples=
     force = []
     for t in ts:
         f_ext, wrench = np.zeros_like(x), np.zeros((1, 6))
-        add_embedded_contact(x, np.zeros_like(x), mass, t, mesh.elems, alive, dmg, *cpt,
-                             m.cpt_k, m.cpt_node_k, m.cpt_per_elem, m.body_ptr, wp, wn,
-                             m.plane_cuts, vel, tip0[None].copy(), 0.0, 1e-6, cut, gmax, ncut,
-                             clock, f_ext, wrench)
+        add_embedded_contact(mesh.elems, *cpt, m.cpt_k, m.cpt_node_k, m.cpt_per_elem,
+                             m.body_ptr, m.plane_cuts, 0.0, 1e-6,
+                             x, np.zeros_like(x), mass, t, alive, wp, wn, vel, tip0[None].copy(),
+                             clock, dmg, cut, gmax, ncut, f_ext, wrench)
         force.append(wrench[0, :3].copy())
         if cut[0]:
             break
