@@ -11,10 +11,16 @@ $(VENV)/.installed: setup.py
 	$(PY) -m pip install -e ".[ros,test]"
 	touch $@
 
-# the main job: replay the bundled 2 mm/s insertion bag through the cutting node over DDS
+DEMO = out/demo
+
+# the main job: a whole 2 mm/s insertion of the default scenario (200 Hz poses, retract at
+# 8 mm/s) replayed through the cutting node over DDS; prints the PQRST features and writes
+# $(DEMO)/replay/force_curve.png
 demo: venv
-	rm -rf out/demo_replay
-	$(PY) -m corneal_cut_sim replay test/fixtures/mcap/insertion_2mm_s --out out/demo_replay --fast --bag-scenario
+	rm -rf $(DEMO)
+	mkdir -p $(DEMO)
+	$(PY) -m corneal_cut_sim make-bags --out $(DEMO)/bags --velocities-mm-s 2 --rate-hz 200 --retract-mm-s 8
+	$(PY) -m corneal_cut_sim replay $(DEMO)/bags/insertion_2mm_s --out $(DEMO)/replay --fast --bag-scenario
 
 # the FE core's verification problem (uniaxial tension against Eq. 1)
 verify: venv
