@@ -156,12 +156,12 @@ def recording_cost(mesh_rate_hz=None, travel_m=0.5e-3, hold_s=0.05, half=False, 
         path = os.path.join(d, "bench.rrd")
         rec = Recorder(path, mesh_rate_hz=rate)
 
-        def hook(t, row, session):
+        def hook(sample, session):
             t0 = time.perf_counter()
-            rec.on_sample(t, row, session)
+            rec.on_sample(sample, session)
             spent[0] += time.perf_counter() - t0
         t0 = time.perf_counter()
-        rows = run.run(on_sample=hook)
+        trace = run.run(on_sample=hook)
         t_close = time.perf_counter()
         error = rec.close()
         spent[0] += time.perf_counter() - t_close
@@ -169,13 +169,13 @@ def recording_cost(mesh_rate_hz=None, travel_m=0.5e-3, hold_s=0.05, half=False, 
         if error:
             raise RuntimeError(error)
         size = os.path.getsize(path) / 1e6
-    sim_s = float(rows[-1, 0])
+    sim_s = float(trace.time_s[-1])
     return {"simulated_s": sim_s, "samples": rec.samples, "mesh_frames": rec.mesh_frames,
             "mesh_rate_hz": rate, "file_mb": size, "mb_per_simulated_s": size / sim_s,
             "projected_full_run_mb": size / sim_s * FULL_RUN_S, "run_wall_s": wall,
             "recorder_wall_s": spent[0],
             "overhead_percent": 100.0 * spent[0] / max(wall - spent[0], 1e-12),
-            "surface_vertices": len(rec._surf_nodes) if rec._surf_nodes is not None else 0}
+            "surface_vertices": len(rec.surface_nodes) if rec.surface_nodes is not None else 0}
 
 
 def format_recording(r):
@@ -215,10 +215,10 @@ def scenario_rtf(mesh="realtime", travel_m=0.6e-3, halves=(True, False)):
         ins.run()  # warm-up: JIT compilation, caches
         steps0 = ins.session.initial_steps  # run() starts from the pressurised state
         t0 = time.perf_counter()
-        rows = ins.run()
+        trace = ins.run()
         wall = time.perf_counter() - t0
         steps = int(ins.solver.clock[CK_STEPS] - steps0)
-        sim = float(rows[-1, 0])
+        sim = float(trace.time_s[-1])
         out.append({"mesh": mesh, "half": half, "elements": ins.mesh.n_elems, "sim_s": sim,
                     "wall_s": wall, "rtf": sim / wall, "steps": steps,
                     "mean_dt_s": sim / max(steps, 1)})

@@ -21,7 +21,8 @@ from corneal_cut_sim.config import config_dir
 from corneal_cut_sim.fe.material import CorneaMaterial
 from corneal_cut_sim.paper import load_paper_targets
 from corneal_cut_sim.units import condition_label, mm_s_to_m_s, pa_to_mmhg
-from corneal_cut_sim.validation import features_of, run_grid
+from corneal_cut_sim.analysis.features import features_of
+from corneal_cut_sim.validation import run_grid
 
 CALIBRATION_FILE = "calibration.yaml"
 FIT_VELOCITY_M_S = mm_s_to_m_s(2.0)

@@ -71,7 +71,8 @@ def cmd_simulate(args):
     from corneal_cut_sim.config import load_insertion_config
     from corneal_cut_sim.fe.errors import FEInputError, InstabilityError
     from corneal_cut_sim.recording import RecordingError, finish_recording, recorder_from_args
-    from corneal_cut_sim.scenario.insertion import Insertion, write_csv
+    from corneal_cut_sim.scenario.insertion import Insertion
+    from corneal_cut_sim.scenario.trace import write_csv
     from corneal_cut_sim.units import mm_s_to_m_s, mmhg_to_pa
     recorder = None
     try:
@@ -85,21 +86,21 @@ def cmd_simulate(args):
                                       f"mm/s, IOP {args.iop_mmhg:g} mmHg ({args.mesh} mesh)")
         run = Insertion(cfg)
         bar = _progress(sum(run.sample_counts()) + 1, "insertion")
-        rows = run.run(progress=bar.update, on_sample=recorder.on_sample if recorder else None)
+        trace = run.run(progress=bar.update, on_sample=recorder.on_sample if recorder else None)
         bar.close()
     except (FEInputError, InstabilityError, RecordingError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         finish_recording(recorder)  # what was recorded up to the failure is worth keeping
         return 2
-    write_csv(args.out, rows)
-    print(f"wrote {args.out}: {len(rows)} samples, peak axial force {rows[:, 8].max():.4f} N, "
-          f"{int(rows[-1, 9])} elements deleted")
+    write_csv(args.out, trace)
+    print(f"wrote {args.out}: {len(trace)} samples, peak axial force "
+          f"{trace.axial_force_n.max():.4f} N, {trace.deleted_elements[-1]} elements deleted")
     status = finish_recording(recorder)  # after the CSV: a failed recording loses nothing else
     if args.plot:
         from corneal_cut_sim.figures import plot_run
         from corneal_cut_sim.paper import paper_reference
         try:
-            plot_run(rows, args.plot, title=f"keratome insertion at {args.velocity_mm_s:g} mm/s, "
+            plot_run(trace, args.plot, title=f"keratome insertion at {args.velocity_mm_s:g} mm/s, "
                                             f"IOP {args.iop_mmhg:g} mmHg ({args.mesh} mesh)",
                      reference=paper_reference(cfg.velocity_m_s, cfg.iop_pa))
         except (OSError, ValueError) as exc:  # the CSV is already written
@@ -124,7 +125,7 @@ def cmd_validate(args):
     from corneal_cut_sim import validation as V
     from corneal_cut_sim.fe.errors import FEInputError, InstabilityError
     from corneal_cut_sim.figures import plot_validation
-    from corneal_cut_sim.scenario.insertion import write_csv
+    from corneal_cut_sim.scenario.trace import write_csv
     from corneal_cut_sim.units import condition_label, mmhg_to_pa, pa_to_mmhg
     recordings = None
     try:
@@ -167,10 +168,10 @@ def cmd_validate(args):
         if recordings is not None:
             recordings.finish()  # what was recorded up to the failure
         return 2
-    for (v, p), rows in results.items():
-        write_csv(os.path.join(args.out, f"run_{condition_label(v, p)}.csv"), rows)
-    for name, rows in check_runs.items():
-        write_csv(os.path.join(args.out, f"check_{name}.csv"), rows)
+    for (v, p), trace in results.items():
+        write_csv(os.path.join(args.out, f"run_{condition_label(v, p)}.csv"), trace)
+    for name, trace in check_runs.items():
+        write_csv(os.path.join(args.out, f"check_{name}.csv"), trace)
     table, feats = V.compare(results, breach_times=breach)
     table += checks
     header = (f"Mesh `{cfg.mesh}`{' (half model)' if cfg.half else ''}, failure stress A = "

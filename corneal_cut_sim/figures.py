@@ -10,6 +10,7 @@ from matplotlib.colors import ListedColormap, LogNorm  # noqa: E402
 
 from corneal_cut_sim import colour_scale  # noqa: E402
 from corneal_cut_sim.analysis.features import extract_pqrst  # noqa: E402
+from corneal_cut_sim.scenario.trace import Trace  # noqa: E402
 from corneal_cut_sim.units import PA_PER_MMHG, pa_to_mmhg  # noqa: E402
 
 X_LABEL = "tip insertion from first contact [mm]"
@@ -33,23 +34,29 @@ def pqrst_points(t, x, f, feats):
     return out
 
 
+def _curve(trace, what="the curve"):
+    """(time s, insertion m, axial force N) of a Trace; ValueError for anything else."""
+    if not isinstance(trace, Trace):
+        raise ValueError(f"{what} must be a Trace, got {type(trace).__name__}")
+    return trace.time_s, trace.insertion_m, trace.axial_force_n
+
+
 def _time_at_insertion(t, x, xi):
     """First time (s) the insertion reaches xi (m), or None."""
     k = np.flatnonzero(x >= xi)
     return float(t[k[0]]) if k.size else None
 
 
-def plot_run(rows, path, title="", reference=None):
+def plot_run(trace, path, title="", reference=None):
     """Force against insertion and against time, PQRST points marked, the paper's values as
     reference marks. Returns the PQRST features.
 
-    rows: (n, 12) as in the simulate CSV; reference: optional dict (see
+    trace: a :class:`~corneal_cut_sim.scenario.trace.Trace`; reference: optional dict (see
     :func:`corneal_cut_sim.paper.paper_reference`): 'full_width_at_m' (R's insertion, m),
     'plateau_n' (cutting force, N) or 'plateau_range_n' ((low, high) N, over 15-18 mmHg),
     'drop_fraction' ((F_P - F_Q) / F_P).
     """
-    rows = np.asarray(rows, dtype=float)
-    t, x, f = rows[:, 0], rows[:, 1], rows[:, 8]
+    t, x, f = _curve(trace)
     feats = extract_pqrst(t, x, f)
     pts = pqrst_points(t, x, f, feats)
     ref = reference or {}
@@ -104,7 +111,7 @@ def plot_validation(results, path, title="", reference=True, abscissa="insertion
     """The validation grid: one panel per velocity, one curve per IOP, PQRST points marked, the
     paper's stated cutting forces (15 and 18 mmHg) and R at full width as reference marks.
 
-    results: {(velocity m/s, iop Pa): rows (n, 12) as in the simulate CSV}; abscissa:
+    results: {(velocity m/s, iop Pa): Trace}; abscissa:
     'insertion' (mm) or 'time' (s). Returns {(velocity, iop): PQRST features}.
     """
     if not results:
@@ -123,10 +130,7 @@ def plot_validation(results, path, title="", reference=True, abscissa="insertion
         for p in iops:
             if (v, p) not in results:
                 continue
-            rows = np.asarray(results[(v, p)], dtype=float)
-            if rows.ndim != 2 or rows.shape[1] != 12:
-                raise ValueError(f"rows for ({v} m/s, {p} Pa) must be (n, 12), got {rows.shape}")
-            t, x, f = rows[:, 0], rows[:, 1], rows[:, 8]
+            t, x, f = _curve(results[(v, p)], f"the curve at ({v} m/s, {p} Pa)")
             feats = extract_pqrst(t, x, f)
             feats_out[(v, p)] = feats
             absc = x * 1e3 if abscissa == "insertion" else t

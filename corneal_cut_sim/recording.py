@@ -169,7 +169,10 @@ class Recorder:
         self._last_t = None
         self._last_session = None
         self._mesh_pending = False
-        self._surf_nodes = self._surf_map = self._surf_tris = None
+        #: (m,) int64 ids of the mesh nodes on the logged surface (None before the first mesh
+        #: frame); grows as the cut exposes new faces
+        self.surface_nodes = None
+        self._surf_map = self._surf_tris = None
         self._cut_shown = False
         self._sim_t, self._sim_f = [], []
         self._pending_measured = []
@@ -273,12 +276,13 @@ class Recorder:
         sf = session.surface()
         tris = np.asarray(sf.triangles)
         if self._surf_map is None or (tris.size and np.any(self._surf_map[tris] < 0)):
-            nodes = np.unique(tris) if self._surf_nodes is None else np.union1d(self._surf_nodes, tris)
-            self._surf_nodes = nodes.astype(np.int64)
+            old = self.surface_nodes
+            nodes = np.unique(tris) if old is None else np.union1d(old, tris)
+            self.surface_nodes = nodes.astype(np.int64)
             self._surf_map = np.full(len(sf.vertices), -1, np.int64)
-            self._surf_map[self._surf_nodes] = np.arange(len(self._surf_nodes))
+            self._surf_map[self.surface_nodes] = np.arange(len(self.surface_nodes))
             self._surf_tris = None
-        nodes = self._surf_nodes
+        nodes = self.surface_nodes
         pos = np.asarray(sf.vertices)[nodes].astype(np.float32)
         col = colour_scale.stress_colours(np.asarray(sf.von_mises_pa)[nodes])
         local = self._surf_map[tris]
@@ -428,9 +432,10 @@ class Recorder:
         except (OSError, RuntimeError) as exc:
             self._fail(exc)
 
-    def on_sample(self, t, row, session):
-        """Hook for ``Insertion.run(on_sample=...)``: row (12,) as in CSV_HEADER."""
-        self.log_state(t, row[2:8], session, axial_force_n=row[8])
+    def on_sample(self, sample, session):
+        """Hook for ``Insertion.run(on_sample=...)``: sample, a
+        :class:`~corneal_cut_sim.scenario.trace.Sample`."""
+        self.log_state(sample.time_s, sample.wrench, session, axial_force_n=sample.axial_force_n)
 
     def log_measured(self, t, axial_force_n):
         """Log a measured axial force (N, positive resisting insertion) at time t (s), e.g. from

@@ -11,7 +11,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from corneal_cut_sim.analysis.features import extract_pqrst, window_mean_force
+from corneal_cut_sim.analysis.features import cutting_start_m, features_of
 from corneal_cut_sim.paper import load_paper_targets, paper_reference
 from corneal_cut_sim.scenario.insertion import Insertion
 from corneal_cut_sim.units import mm_s_to_m_s, mmhg_to_pa, pa_to_mmhg
@@ -32,7 +32,7 @@ def grid(velocities_mm_s=GRID_MM_S, iops_mmhg=GRID_MMHG):
 
 
 def run_grid(base_cfg, conditions, progress=None, breach_times=None, on_sample_factory=None):
-    """{(velocity m/s, iop Pa): rows (n, 12)} for each condition, from base_cfg (InsertionConfig).
+    """{(velocity m/s, iop Pa): Trace} for each condition, from base_cfg (InsertionConfig).
     breach_times: a dict that receives each run's puncture time (s); on_sample_factory(v, p):
     the ``Insertion.run`` on_sample hook for that run (rerun recordings), or None."""
     out = {}
@@ -45,40 +45,21 @@ def run_grid(base_cfg, conditions, progress=None, breach_times=None, on_sample_f
     return out
 
 
-def features_of(rows, full_width_at_m=1.6e-3):
-    """PQRST features (dict) of one run's rows (n, 12), plus 'cutting_force_n': the mean axial
-    force from Q (from the onset if no puncture was found) to the insertion of full blade width
-    (the paper's Q-R "cutting force", R being full width), which stays defined when the curve
-    has no flat plateau."""
-    x, f = rows[:, 1], rows[:, 8]
-    feats = extract_pqrst(rows[:, 0], x, f).as_dict()
-    x0 = cutting_start_m(rows, feats)
-    feats["cutting_force_n"] = (window_mean_force(x, f, x0, full_width_at_m)
-                                if math.isfinite(x0) else float("nan"))
-    return feats
-
-
-def cutting_start_m(rows, feats):
-    """Insertion (m) where the cutting phase starts: at Q, or at the onset if no puncture was
-    found; NaN if the blade never met the tissue. feats: extract_pqrst's dict for rows."""
-    t0 = feats["q_time_s"] if math.isfinite(feats["q_time_s"]) else feats["onset_time_s"]
-    return float(np.interp(t0, rows[:, 0], rows[:, 1])) if math.isfinite(t0) else float("nan")
-
-
-def quasi_static_ratio(rows, t_from, t_before):
-    """Largest kinetic / internal energy ratio (-) over t_from <= t < t_before (s); NaN if
-    empty. For "before the puncture" t_before is the puncture sample: its interval holds the
-    failure's dynamic release."""
-    t = rows[:, 0]
+def quasi_static_ratio(trace, t_from, t_before):
+    """Largest kinetic / internal energy ratio (-) of a Trace over t_from <= t < t_before (s);
+    NaN if empty. For "before the puncture" t_before is the puncture sample: its interval holds
+    the failure's dynamic release."""
+    t = trace.time_s
     if not (math.isfinite(t_from) and not math.isnan(t_before)):
         return float("nan")
-    sel = (t >= t_from) & (t < t_before) & (rows[:, 11] > 0)
-    return float((rows[sel, 10] / rows[sel, 11]).max()) if sel.any() else float("nan")
+    sel = (t >= t_from) & (t < t_before) & (trace.internal_energy_j > 0)
+    return float(trace.energy_ratio()[sel].max()) if sel.any() else float("nan")
 
 
-def largest_jump(rows, start_m, end_m):
-    """Largest single-sample change of the axial force (N) with start_m <= insertion <= end_m."""
-    x, f = rows[:, 1], rows[:, 8]
+def largest_jump(trace, start_m, end_m):
+    """Largest single-sample change of a Trace's axial force (N) with start_m <= insertion <=
+    end_m."""
+    x, f = trace.insertion_m, trace.axial_force_n
     sel = np.flatnonzero((x >= start_m) & (x <= end_m))
     return float(np.abs(np.diff(f[sel])).max()) if sel.size > 1 else float("nan")
 
@@ -90,7 +71,7 @@ def _key(v, p):
 def compare(results, targets=None, breach_times=None):
     """Rows of the validation table: each feature with the paper's value and the difference.
 
-    results: {(velocity m/s, iop Pa): rows}; breach_times: {(v, p): puncture time s} (the
+    results: {(velocity m/s, iop Pa): Trace}; breach_times: {(v, p): puncture time s} (the
     quasi-static check runs from contact to puncture). Returns (table list of dicts, features).
     """
     t = targets or load_paper_targets()
@@ -117,19 +98,19 @@ def compare(results, targets=None, breach_times=None):
         add("peak P", cond, f["peak_force_n"], None, None, "N")
         add("R position", cond, f["r_insertion_m"], ref["full_width_at_m"], None, "m")
         add("PQRST shape", cond, float(f["has_pqrst"]), 1.0, 0.0, "-")
-        rows = results[(v, p)]
+        trace = results[(v, p)]
         t_b = (breach_times or {}).get((v, p), float("nan"))
         f["puncture_time_s"] = t_b
         add("KE/IE from contact to puncture (max)", cond,
-            quasi_static_ratio(rows, f["onset_time_s"], t_b), None, None, "-",
+            quasi_static_ratio(trace, f["onset_time_s"], t_b), None, None, "-",
             upper=QUASI_STATIC_MAX)
         add("KE/IE over the whole run (max)", cond,
-            quasi_static_ratio(rows, 0.0, math.inf), None, None, "-")
-        x_q = cutting_start_m(rows, f)
+            quasi_static_ratio(trace, 0.0, math.inf), None, None, "-")
+        x_q = cutting_start_m(trace, f)
         x_q = x_q if math.isfinite(x_q) else 0.0
         add("largest 200 Hz jump, Q..full width", cond,
-            largest_jump(rows, x_q, ref["full_width_at_m"]), None, None, "N", upper=JUMP_MAX_N)
-        add("non-finite values", cond, float(np.count_nonzero(~np.isfinite(rows))), 0.0, 0.0, "-")
+            largest_jump(trace, x_q, ref["full_width_at_m"]), None, None, "N", upper=JUMP_MAX_N)
+        add("non-finite values", cond, float(trace.non_finite_count()), 0.0, 0.0, "-")
     p15, p18 = mmhg_to_pa(15.0), mmhg_to_pa(18.0)
     for v in sorted({v for v, _ in feats}):
         if (v, p15) in feats and (v, p18) in feats:
@@ -201,7 +182,7 @@ def sensitivity_checks(base_cfg, velocity_m_s=2e-3, iop_pa=None, refined_mesh="r
                        progress=None):
     """Table rows of the numerical checks at one condition (default 2 mm/s, 15 mmHg): the
     baseline, the same with half the mass scaling, and on the refined mesh. Returns
-    (rows list of dicts as in compare(), {'baseline'|'mass_halved'|'refined': rows (n, 12)})."""
+    (rows list of dicts as in compare(), {'baseline'|'mass_halved'|'refined': Trace})."""
     iop_pa = mmhg_to_pa(15.0) if iop_pa is None else iop_pa
     base = replace(base_cfg, velocity_m_s=velocity_m_s, iop_pa=iop_pa)
     variants = {"baseline": base,

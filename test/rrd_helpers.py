@@ -13,12 +13,12 @@ def assert_entities(rrd, entities):
         assert ent in rrd, ent
 
 
-def assert_force_matches_rows(rrd, rows, force_atol):
-    """``force/simulated`` has one sample per row (n, 12) of the run, at strictly increasing
-    times equal to rows[:, 0], with the axial force rows[:, 8] (rtol 1e-6, atol force_atol N)."""
+def assert_force_matches_trace(rrd, trace, force_atol):
+    """``force/simulated`` has one sample per sample of the run's Trace, at strictly increasing
+    times equal to its time_s, with its axial force (rtol 1e-6, atol force_atol N)."""
     f = rrd["force/simulated"]
-    assert len(f["sim_time_s"]) == len(rows)
+    assert len(f["sim_time_s"]) == len(trace)
     assert np.all(np.diff(f["sim_time_s"]) > 0)
-    np.testing.assert_allclose(f["sim_time_s"], rows[:, 0], atol=1e-9)
-    np.testing.assert_allclose(np.concatenate(f["Scalars:scalars"]), rows[:, 8], rtol=1e-6,
+    np.testing.assert_allclose(f["sim_time_s"], trace.time_s, atol=1e-9)
+    np.testing.assert_allclose(np.concatenate(f["Scalars:scalars"]), trace.axial_force_n, rtol=1e-6,
                                atol=force_atol)

@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from figure_helpers import synthetic_rows
+from figure_helpers import synthetic_trace
 
 from corneal_cut_sim.figures import plot_run, plot_surface_frame, plot_validation
 from corneal_cut_sim.paper import load_paper_targets, paper_reference
@@ -22,7 +22,7 @@ def _assert_png(path, min_bytes=20_000, min_colours=10):
 
 @pytest.fixture(scope="module")
 def grid():
-    return {(v * 1e-3, mmhg_to_pa(p)): synthetic_rows(v * 1e-3, mmhg_to_pa(p), noise_n=2e-3, seed=p)
+    return {(v * 1e-3, mmhg_to_pa(p)): synthetic_trace(v * 1e-3, mmhg_to_pa(p), noise_n=2e-3, seed=p)
             for v in (1, 2) for p in (15, 16, 17, 18)}
 
 
@@ -44,7 +44,7 @@ def test_validation_figure_partial_grid_and_time_axis(tmp_path, grid):
 
 
 @pytest.mark.parametrize("bad,match", [({}, "at least one"),
-                                       ({(2e-3, 2000.0): np.zeros((5, 3))}, r"must be \(n, 12\)")])
+                                       ({(2e-3, 2000.0): np.zeros((5, 12))}, "must be a Trace")])
 def test_validation_bad_input(tmp_path, bad, match):
     with pytest.raises(ValueError, match=match):
         plot_validation(bad, tmp_path / "x.png")
@@ -53,7 +53,7 @@ def test_validation_bad_input(tmp_path, bad, match):
 @pytest.mark.parametrize("v,iop", [(2e-3, 15), (1e-3, 16)])
 def test_run_figure_with_paper_marks(tmp_path, v, iop):
     png = tmp_path / "run.png"
-    feats = plot_run(synthetic_rows(v, mmhg_to_pa(iop)), png, title="synthetic",
+    feats = plot_run(synthetic_trace(v, mmhg_to_pa(iop)), png, title="synthetic",
                      reference=paper_reference(v, mmhg_to_pa(iop)))
     assert feats.has_pqrst
     _assert_png(png)

@@ -20,8 +20,8 @@ def _run(**overrides):
     cfg = replace(load_insertion_config(), travel_m=FULL_WIDTH_M + 0.2e-3, hold_s=0.0,
                   **overrides)
     ins = Insertion(cfg)
-    rows = ins.run()
-    return rows, ins.breach_time_s
+    trace = ins.run()
+    return trace, ins.breach_time_s
 
 
 @pytest.fixture(scope="module")
@@ -32,31 +32,32 @@ def baseline():
 def test_quasi_static_before_puncture_and_finite(baseline):
     """Kinetic energy below 5 % of the internal energy in every 200 Hz sample from contact to
     the puncture (the tissue's first failure); no NaN anywhere."""
-    rows, t_breach = baseline
-    assert np.all(np.isfinite(rows))
-    feats = features_of(rows)
+    trace, t_breach = baseline
+    assert trace.non_finite_count() == 0
+    feats = features_of(trace)
     assert 0.0 < feats["onset_time_s"] < t_breach  # it punctures before full width
-    assert np.count_nonzero((rows[:, 0] >= feats["onset_time_s"]) & (rows[:, 0] < t_breach)) > 10
-    ratio = quasi_static_ratio(rows, feats["onset_time_s"], t_breach)
+    t = trace.time_s
+    assert np.count_nonzero((t >= feats["onset_time_s"]) & (t < t_breach)) > 10
+    ratio = quasi_static_ratio(trace, feats["onset_time_s"], t_breach)
     assert ratio < QUASI_STATIC_MAX, ratio
 
 
 def test_no_chatter_in_the_cutting_phase(baseline):
     """No single-sample change of the 200 Hz axial force above 0.02 N from Q to full width."""
-    rows, _ = baseline
-    feats = features_of(rows)
-    x_q = cutting_start_m(rows, feats)
+    trace, _ = baseline
+    feats = features_of(trace)
+    x_q = cutting_start_m(trace, feats)
     assert x_q < 1.0e-3  # the cutting phase is most of the curve
-    jump = largest_jump(rows, x_q, FULL_WIDTH_M)
+    jump = largest_jump(trace, x_q, FULL_WIDTH_M)
     assert jump < JUMP_MAX_N, f"largest jump {jump:.4f} N"
 
 
 def test_cutting_force_independent_of_mass_scaling(baseline):
     """Halving the mass-scaling factor changes the cutting force by less than 2 %."""
-    rows, _ = baseline
+    trace, _ = baseline
     base_cfg = load_insertion_config()
     halved, _ = _run(mass_scale_factor=0.5 * base_cfg.mass_scale_factor)
-    f0 = features_of(rows)["cutting_force_n"]
+    f0 = features_of(trace)["cutting_force_n"]
     f1 = features_of(halved)["cutting_force_n"]
     assert f0 > 0.05
     assert abs(f1 - f0) / f0 < MASS_SCALING_TOL, (f0, f1)

@@ -5,7 +5,7 @@ import pytest
 
 from corneal_cut_sim import colour_scale
 from corneal_cut_sim.cli import main
-from corneal_cut_sim.scenario.insertion import CSV_HEADER
+from corneal_cut_sim.scenario.trace import CSV_HEADER, read_csv
 
 rerun = pytest.importorskip("rerun")
 from corneal_cut_sim.recording import read_rrd  # noqa: E402
@@ -22,7 +22,7 @@ def recorded(tmp_path_factory):
     (d / "tiny.yaml").write_text(TINY)
     assert main(ARGS + ["--config", str(d / "tiny.yaml"), "--out", str(d / "run.csv"),
                         "--rerun", str(d / "run.rrd"), "--rerun-mesh-hz", "50"]) == 0
-    return np.loadtxt(d / "run.csv", delimiter=",", skiprows=1), read_rrd(d / "run.rrd"), d
+    return read_csv(d / "run.csv"), read_rrd(d / "run.rrd"), d
 
 
 def test_entity_paths(recorded):
@@ -31,18 +31,20 @@ def test_entity_paths(recorded):
 
 
 def test_force_samples_match_the_csv(recorded):
-    rows, rrd, _ = recorded
+    trace, rrd, _ = recorded
     f = rrd["force/simulated"]
-    assert len(f["sim_time_s"]) == len(rows)
-    np.testing.assert_allclose(f["sim_time_s"], rows[:, 0], atol=1e-9)
-    np.testing.assert_allclose(np.concatenate(f["Scalars:scalars"]), rows[:, 8], rtol=1e-6, atol=1e-9)
-    np.testing.assert_allclose(np.concatenate(rrd["cut/deleted_elements"]["Scalars:scalars"]), rows[:, 9])
+    assert len(f["sim_time_s"]) == len(trace)
+    np.testing.assert_allclose(f["sim_time_s"], trace.time_s, atol=1e-9)
+    np.testing.assert_allclose(np.concatenate(f["Scalars:scalars"]), trace.axial_force_n,
+                               rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(np.concatenate(rrd["cut/deleted_elements"]["Scalars:scalars"]),
+                               trace.deleted_elements)
     wf = np.array(rrd["wrench/force"]["Scalars:scalars"])
-    np.testing.assert_allclose(wf, rows[:, 2:5], rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(wf, trace.force_n, rtol=1e-6, atol=1e-9)
 
 
 def test_mesh_matches_the_model(recorded):
-    rows, rrd, _ = recorded
+    trace, rrd, _ = recorded
     from corneal_cut_sim.config import load_insertion_config
     from corneal_cut_sim.scenario.eye_mesh import eye_mesh
     cfg = load_insertion_config(None, half=True)
@@ -53,10 +55,11 @@ def test_mesh_matches_the_model(recorded):
     tris = [t for t in surf["Mesh3D:triangle_indices"] if t is not None]
     assert len(tris[0]) == 2 * len(mesh.facet_nodes("anterior"))  # all live at the start
     # throttled to 50 Hz: every fourth 200 Hz sample, plus the last one
-    assert len(surf["sim_time_s"]) == int(np.ceil(len(rows) / 4)) + (1 if (len(rows) - 1) % 4 else 0)
-    if rows[-1, 9] > 0:
+    n = len(trace)
+    assert len(surf["sim_time_s"]) == int(np.ceil(n / 4)) + (1 if (n - 1) % 4 else 0)
+    if trace.deleted_elements[-1] > 0:
         cut = [c for c in rrd["eye/cut"]["Mesh3D:triangle_indices"] if c is not None]
-        assert len(cut[-1]) == 12 * int(rows[-1, 9])  # 6 faces x 2 triangles per deleted element
+        assert len(cut[-1]) == 12 * int(trace.deleted_elements[-1])  # 6 faces x 2 triangles per deleted element
 
 
 def test_colours_within_the_scale(recorded):

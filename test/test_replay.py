@@ -21,7 +21,7 @@ from corneal_cut_sim.bags.reading import _storage_of, read_pose_bag  # noqa: E40
 from corneal_cut_sim.bags.replay import PARTIAL_KEY, replay  # noqa: E402
 from corneal_cut_sim.bags.summary import RECORDED_TYPES, WRENCH_TOPIC, Wrench  # noqa: E402
 from corneal_cut_sim.cli import main  # noqa: E402
-from corneal_cut_sim.scenario.insertion import CSV_HEADER  # noqa: E402
+from corneal_cut_sim.scenario.trace import CSV_HEADER, read_csv  # noqa: E402
 
 FIXTURES = Path(__file__).parent / "fixtures"
 BAG_2 = FIXTURES / "mcap" / "insertion_2mm_s"
@@ -100,15 +100,15 @@ def test_replay_rerun_recording(runs):
     if "rrd2a" not in runs:
         pytest.skip("rerun-sdk not installed")
     from corneal_cut_sim.recording import read_rrd
-    rows = _csv(runs["2a"][1])
+    trace = _csv(runs["2a"][1])
     rrd = read_rrd(runs["rrd2a"])
     for ent in ("eye/surface", "eye/cut", "eye/blade", "eye/iop", "legend/stress_scale",
                 "force/simulated", "wrench/force", "wrench/torque", "cut/deleted_elements"):
         assert ent in rrd, ent
     f = rrd["force/simulated"]
-    assert len(f["sim_time_s"]) == len(rows)
-    np.testing.assert_allclose(f["sim_time_s"], rows[:, 0], atol=1e-9)
-    np.testing.assert_allclose(np.concatenate(f["Scalars:scalars"]), rows[:, 8], rtol=1e-6,
+    assert len(f["sim_time_s"]) == len(trace)
+    np.testing.assert_allclose(f["sim_time_s"], trace.time_s, atol=1e-9)
+    np.testing.assert_allclose(np.concatenate(f["Scalars:scalars"]), trace.axial_force_n, rtol=1e-6,
                                atol=1e-12)
     assert np.all(np.diff(f["sim_time_s"]) > 0)
     surf = rrd["eye/surface"]
@@ -119,7 +119,7 @@ def test_replay_rerun_recording(runs):
 
 def _csv(path):
     assert path.read_text().splitlines()[0] == CSV_HEADER
-    return np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    return read_csv(path)
 
 
 @pytest.mark.parametrize("key,bag", [("2a", BAG_2), ("1", BAG_1)])
@@ -137,6 +137,7 @@ def test_one_wrench_per_pose(runs, key, bag):
         assert set(r.topics) == set(RECORDED_TYPES)
         counts = {t: i.msgcount for t, i in r.topics.items()}
     assert counts["/cornea/markers"] >= 1 and counts["/diagnostics"] >= 1
+    assert (res / "force_curve.png").stat().st_size > 10_000  # the replay's figure, beside the bag
 
 
 def test_two_replays_identical(runs):
@@ -153,25 +154,26 @@ def test_features_match_simulate(runs, v, key):
     n = len(sim)
     assert len(rep) > n
     # the replay's first n samples are simulate's (approach, insertion, hold), then the retract
-    np.testing.assert_allclose(rep[:n, 0], sim[:, 0], atol=1e-9)
-    np.testing.assert_allclose(rep[:n, 1], sim[:, 1], atol=1e-12)
-    assert np.all(np.diff(rep[n:, 1]) <= 1e-15)
-    fs = extract_pqrst(sim[:, 0], sim[:, 1], sim[:, 8]).as_dict()
-    fr = extract_pqrst(rep[:n, 0], rep[:n, 1], rep[:n, 8]).as_dict()
+    np.testing.assert_allclose(rep.time_s[:n], sim.time_s, atol=1e-9)
+    np.testing.assert_allclose(rep.insertion_m[:n], sim.insertion_m, atol=1e-12)
+    assert np.all(np.diff(rep.insertion_m[n:]) <= 1e-15)
+    fs = extract_pqrst(sim.time_s, sim.insertion_m, sim.axial_force_n).as_dict()
+    fr = extract_pqrst(rep.time_s[:n], rep.insertion_m[:n], rep.axial_force_n[:n]).as_dict()
     finite = [k for k, val in fs.items() if k != "has_pqrst" and math.isfinite(val)]
     assert "peak_force_n" in finite or "onset_time_s" in finite
     for k in finite:
         assert fr[k] == pytest.approx(fs[k], rel=FEATURE_RTOL, abs=1e-6), k
     assert fr["has_pqrst"] == fs["has_pqrst"]
     # the largest axial force, too
-    assert rep[:n, 8].max() == pytest.approx(sim[:, 8].max(), rel=FEATURE_RTOL)
+    assert rep.axial_force_n[:n].max() == pytest.approx(sim.axial_force_n.max(), rel=FEATURE_RTOL)
 
 
 def test_summary_printed(runs):
     text = runs["summary1"]
     n = len(read_pose_bag(BAG_1))
     for line in (f"poses in        {n}", f"wrenches out    {n} ({n} matching a pose stamp)",
-                 "rejected inputs 0", "peak axial force", "plateau (Q-R)", "latency pose->wrench",
+                 "rejected inputs 0", "peak axial force", "PQRST features", "onset ",
+                 "latency pose->wrench",
                  "real-time factor", "/keratome/tissue_cf " + str(n)):
         assert line in text, line
 

@@ -16,7 +16,7 @@ from corneal_cut_sim.bags.reading import read_pose_bag  # noqa: E402
 from corneal_cut_sim.bags.summary import ReplayResult, Wrench  # noqa: E402
 from corneal_cut_sim.bags.to_rerun import marker_list, record_replay  # noqa: E402
 from corneal_cut_sim.recording import Recorder, read_rrd  # noqa: E402
-from rrd_helpers import assert_entities, assert_force_matches_rows  # noqa: E402
+from rrd_helpers import assert_entities, assert_force_matches_trace  # noqa: E402
 
 BAG_2 = Path(__file__).parent / "fixtures" / "mcap" / "insertion_2mm_s"
 
@@ -67,14 +67,14 @@ def test_recording_of_a_replay(replayed, tmp_path):
     with Recorder(path, mesh_rate_hz=1e3, iop_pa=2000.0) as rec:
         n = record_replay(rec, res, msgs, measured)
     assert rec.error is None and path.stat().st_size > 0
-    rows = res.rows()
-    assert n == len(rows) == len(res.bag)
+    trace = res.trace()
+    assert n == len(trace) == len(res.bag)
     rrd = read_rrd(path)
     assert_entities(rrd, ("eye/surface", "eye/cut", "eye/blade", "eye/iop", "legend/stress_scale",
                           "force/simulated", "force/measured", "force/residual", "wrench/force",
                           "wrench/torque"))
-    assert_force_matches_rows(rrd, rows, force_atol=1e-12)
-    np.testing.assert_allclose(np.array(rrd["wrench/force"]["Scalars:scalars"]), rows[:, 2:5],
+    assert_force_matches_trace(rrd, trace, force_atol=1e-12)
+    np.testing.assert_allclose(np.array(rrd["wrench/force"]["Scalars:scalars"]), trace.force_n,
                                rtol=1e-6, atol=1e-12)
     surf = rrd["eye/surface"]
     assert len(surf["sim_time_s"]) == len(msgs) and np.all(np.diff(surf["sim_time_s"]) > 0)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from corneal_cut_sim.cli import main
-from corneal_cut_sim.scenario.insertion import CSV_HEADER
+from corneal_cut_sim.scenario.trace import CSV_HEADER, read_csv
 
 TINY = "half: true\ntravel_m: 0.4e-3\nhold_s: 0.02\n"
 
@@ -47,13 +47,22 @@ def test_unwritable_plot_keeps_the_csv(tmp_path, capsys):
 def test_csv_contract(tiny_runs):
     text = tiny_runs[0].read_text().splitlines()
     assert text[0] == CSV_HEADER
-    data = np.loadtxt(tiny_runs[0], delimiter=",", skiprows=1)
-    assert data.shape[1] == 12 and np.all(np.isfinite(data))
-    np.testing.assert_allclose(np.diff(data[:, 0]), 1 / 200, atol=1e-9)  # 200 Hz
-    assert data[0, 1] < 0 < data[-1, 1]  # insertion negative before contact
-    assert np.all(data[data[:, 1] < -0.05e-3, 8] == 0)  # no force well before contact
-    assert data[:, 8].max() > 0.01  # the tissue resists insertion
-    assert np.all(data[:, 3] == 0)  # half model: no lateral force by symmetry
+    tr = read_csv(tiny_runs[0])
+    assert tr.non_finite_count() == 0
+    np.testing.assert_allclose(np.diff(tr.time_s), 1 / 200, atol=1e-9)  # 200 Hz
+    assert tr.insertion_m[0] < 0 < tr.insertion_m[-1]  # insertion negative before contact
+    assert np.all(tr.axial_force_n[tr.insertion_m < -0.05e-3] == 0)  # no force well before contact
+    assert tr.axial_force_n.max() > 0.01  # the tissue resists insertion
+    assert np.all(tr.force_n[:, 1] == 0)  # half model: no lateral force by symmetry
+
+
+def test_csv_mode_is_that_of_other_outputs(tiny_runs):
+    """The CSV gets 0o666 less the umask, as the PNG beside it (not mkstemp's 0600)."""
+    import os
+    umask = os.umask(0)
+    os.umask(umask)
+    assert tiny_runs[0].stat().st_mode & 0o777 == 0o666 & ~umask
+    assert tiny_runs[0].with_suffix(".png").stat().st_mode & 0o777 == 0o666 & ~umask
 
 
 def test_deterministic_byte_identical(tiny_runs):

@@ -1,10 +1,10 @@
 """`validate --rerun`: one recording per run of the grid (a tiny grid: one short run), read back
 with RrdReader against the run's CSV; rerun missing stops validate before any run."""
-import numpy as np
 import pytest
 
 from corneal_cut_sim.cli import main
-from rrd_helpers import RUN_ENTITIES, assert_entities, assert_force_matches_rows
+from corneal_cut_sim.scenario.trace import read_csv
+from rrd_helpers import RUN_ENTITIES, assert_entities, assert_force_matches_trace
 
 TINY = "travel_m: 0.3e-3\nhold_s: 0.02\n"
 GRID = ["--velocities-mm-s", "2", "--iops-mmhg", "15"]
@@ -19,10 +19,10 @@ def test_validate_records_each_run(tmp_path, capsys):
     assert main(["validate", "--config", str(cfg), *GRID, "--out", str(out),
                  "--rerun", str(rrd_dir)]) == 0
     assert "wrote " + str(rrd_dir / "run_2mm_s_15mmHg.rrd") in capsys.readouterr().out
-    rows = np.loadtxt(out / "run_2mm_s_15mmHg.csv", delimiter=",", skiprows=1, ndmin=2)
+    trace = read_csv(out / "run_2mm_s_15mmHg.csv")
     rrd = read_rrd(rrd_dir / "run_2mm_s_15mmHg.rrd")
     assert_entities(rrd, RUN_ENTITIES)
-    assert_force_matches_rows(rrd, rows, force_atol=1e-9)
+    assert_force_matches_trace(rrd, trace, force_atol=1e-9)
     assert "15 mmHg" in " ".join(map(str, rrd["eye/iop"]["static"].get("TextDocument:text", [])
                                      + rrd["legend/stress_scale"]["static"]
                                      .get("TextDocument:text", [])))

@@ -9,17 +9,16 @@ import pytest
 from corneal_cut_sim import calibration, validation
 from corneal_cut_sim.scenario.insertion import InsertionConfig
 from corneal_cut_sim.units import mmhg_to_pa
+from figure_helpers import curve_trace
 
 
 def _curve(peak, plateau, n=500, v=2e-3):
-    """A synthetic PQRST curve: rows (n, 12) with time, insertion and the axial force."""
+    """A synthetic PQRST curve: a Trace with time, insertion and the axial force."""
     t = np.arange(n) / 200.0
     x = v * t - 0.2e-3
     f = np.interp(x, [0.0, 0.3e-3, 0.35e-3, 1.6e-3, 2.4e-3, 2.6e-3],
                   [0.0, peak, plateau, plateau, 0.2 * plateau, 0.0])
-    rows = np.zeros((n, 12))
-    rows[:, 0], rows[:, 1], rows[:, 8] = t, x, f
-    return rows
+    return curve_trace(t, x, f)
 
 
 def test_compare_reports_each_feature_against_the_paper():

@@ -19,9 +19,19 @@ Rules (thresholds are arguments with these defaults):
 The curve has the PQRST shape when all five exist in order and the plateau Q-R spans at least
 `min_plateau_m` (0.3 mm) of insertion.
 """
+import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
+
+#: defaults of the rules above: onset force N, smallest puncture drop, plateau band, S level
+ONSET_N = 5e-3
+MIN_DROP = 0.03
+PLATEAU_BAND = 0.15
+S_FRACTION = 0.2
+MIN_PLATEAU_M = 0.3e-3
+#: insertion of full blade width (m): the paper's R, config/paper_targets.yaml
+FULL_WIDTH_M = 1.6e-3
 
 
 @dataclass
@@ -35,6 +45,7 @@ class PQRST:
     peak_insertion_m: float
     q_force_n: float
     q_time_s: float
+    q_insertion_m: float
     drop_fraction: float
     plateau_force_n: float
     r_time_s: float
@@ -49,11 +60,12 @@ class PQRST:
 
 def _nan_result():
     nan = float("nan")
-    return PQRST(nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, False)
+    return PQRST(nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, False)
 
 
-def extract_pqrst(time_s, insertion_m, force_n, onset_n=5e-3, drop_window_m=0.3e-3,
-                  min_drop=0.03, plateau_band=0.15, s_fraction=0.2, min_plateau_m=0.3e-3):
+def extract_pqrst(time_s, insertion_m, force_n, onset_n=ONSET_N, drop_window_m=0.3e-3,
+                  min_drop=MIN_DROP, plateau_band=PLATEAU_BAND, s_fraction=S_FRACTION,
+                  min_plateau_m=MIN_PLATEAU_M):
     """PQRST features of one curve (arrays of equal length n). See the module docstring."""
     t = np.asarray(time_s, dtype=float)
     x = np.asarray(insertion_m, dtype=float)
@@ -93,6 +105,7 @@ def extract_pqrst(time_s, insertion_m, force_n, onset_n=5e-3, drop_window_m=0.3e
         return out
     out.peak_force_n, out.peak_time_s, out.peak_insertion_m = float(f[ip]), float(t[ip]), float(x[ip])
     out.q_force_n, out.q_time_s, out.drop_fraction = float(f[iq]), float(t[iq]), float(best)
+    out.q_insertion_m = float(x[iq])
     # plateau Q..R: force within the band of the running mean from Q
     csum = np.cumsum(f[iq:])
     run_mean = csum / np.arange(1, len(csum) + 1)
@@ -120,10 +133,9 @@ def extract_pqrst(time_s, insertion_m, force_n, onset_n=5e-3, drop_window_m=0.3e
         after_s = np.flatnonzero(f[i_s:] <= onset_n)
         if after_s.size:
             out.t_time_s = float(t[i_s + after_s[0]])
-    x_q = float(x[iq])
     out.has_pqrst = bool(np.isfinite(out.s_time_s) and np.isfinite(out.t_time_s)
                          and out.peak_time_s < out.q_time_s < out.r_time_s < out.s_time_s <= out.t_time_s
-                         and out.r_insertion_m - x_q >= min_plateau_m)
+                         and out.r_insertion_m - out.q_insertion_m >= min_plateau_m)
     return out
 
 
@@ -133,3 +145,72 @@ def window_mean_force(insertion_m, force_n, start_m, end_m):
     f = np.asarray(force_n, dtype=float)
     sel = (x >= start_m) & (x <= end_m)
     return float(f[sel].mean()) if sel.any() and end_m > start_m else float("nan")
+
+
+def cutting_start_m(trace, feats):
+    """Insertion (m) where the cutting phase starts: at Q, or at the onset if no puncture was
+    found; NaN if the blade never met the tissue. trace: a
+    :class:`~corneal_cut_sim.scenario.trace.Trace`; feats: extract_pqrst's dict for it."""
+    t0 = feats["q_time_s"] if math.isfinite(feats["q_time_s"]) else feats["onset_time_s"]
+    return (float(np.interp(t0, trace.time_s, trace.insertion_m)) if math.isfinite(t0)
+            else float("nan"))
+
+
+def features_of(trace, full_width_at_m=FULL_WIDTH_M):
+    """PQRST features (dict, as PQRST.as_dict) of a trace's axial force
+    (:class:`~corneal_cut_sim.scenario.trace.Trace`), plus 'cutting_force_n': the mean axial
+    force from Q (from the onset if no puncture was found) to the insertion of full blade width
+    (the paper's Q-R "cutting force", R being full width), which stays defined when the curve
+    has no flat plateau. The one definition validate, calibrate and the replay summary use."""
+    x, f = trace.insertion_m, trace.axial_force_n
+    feats = extract_pqrst(trace.time_s, x, f).as_dict()
+    x0 = cutting_start_m(trace, feats)
+    feats["cutting_force_n"] = (window_mean_force(x, f, x0, full_width_at_m)
+                                if math.isfinite(x0) else float("nan"))
+    return feats
+
+
+def describe_features(feats, reached_m=math.inf, full_width_at_m=FULL_WIDTH_M):
+    """Text lines of features_of's dict: each PQRST point found, or why it is absent.
+    reached_m: the largest insertion of the curve (m); the cutting force is only stated for a
+    curve that reaches full width."""
+    def at(t_key, x=None):
+        return f"t = {feats[t_key]:.3f} s" + ("" if x is None else f", insertion {x * 1e3:.3f} mm")
+
+    ok = {k: math.isfinite(v) for k, v in feats.items() if isinstance(v, float)}
+    if not ok["onset_time_s"]:
+        return [f"onset   none: the axial force never reaches {ONSET_N * 1e3:g} mN"]
+    lines = [f"onset   {at('onset_time_s', feats['onset_insertion_m'])} (force >= "
+             f"{ONSET_N * 1e3:g} mN)"]
+    if ok["peak_force_n"]:
+        lines += [f"P       {feats['peak_force_n']:.4f} N at "
+                  f"{at('peak_time_s', feats['peak_insertion_m'])} (puncture peak)",
+                  f"Q       {feats['q_force_n']:.4f} N at "
+                  f"{at('q_time_s', feats['q_insertion_m'])}: drop P->Q "
+                  f"{feats['drop_fraction'] * 100:.1f} %"]
+    else:
+        lines.append(f"P, Q    none: no drop of {MIN_DROP * 100:g} % or more after a peak "
+                     "(no puncture)")
+    if ok["plateau_force_n"]:
+        lines.append(f"plateau {feats['plateau_force_n']:.4f} N from Q to R, over "
+                     f"{(feats['r_insertion_m'] - feats['q_insertion_m']) * 1e3:.3f} mm")
+        lines.append(f"R       {at('r_time_s', feats['r_insertion_m'])} (end of the plateau)")
+        lines.append("S       " + (f"{at('s_time_s')} (force <= {S_FRACTION * 100:g} % of the "
+                                    "plateau)" if ok["s_time_s"] else "none: the force stays up"))
+        if ok["s_time_s"]:
+            lines.append("T       " + (f"{at('t_time_s')} (force back below "
+                                        f"{ONSET_N * 1e3:g} mN)" if ok["t_time_s"] else
+                                        "none: the force does not return to zero"))
+    elif ok["peak_force_n"]:
+        lines.append(f"plateau none: the force does not stay within {PLATEAU_BAND * 100:g} % of "
+                     "its running mean after Q (no R, S, T)")
+    if ok["cutting_force_n"] and reached_m >= full_width_at_m:
+        lines.append(f"cutting force {feats['cutting_force_n']:.4f} N (mean from "
+                     f"{'Q' if ok['q_time_s'] else 'the onset'} to full width at "
+                     f"{full_width_at_m * 1e3:.2f} mm)")
+    elif ok["cutting_force_n"]:
+        lines.append(f"cutting force n/a: the insertion ends at {reached_m * 1e3:.3f} mm, "
+                     f"before full width at {full_width_at_m * 1e3:.2f} mm")
+    lines.append(f"PQRST shape {'yes' if feats['has_pqrst'] else 'no'} (P, Q, R, S, T in order, "
+                 f"plateau >= {MIN_PLATEAU_M * 1e3:g} mm)")
+    return lines

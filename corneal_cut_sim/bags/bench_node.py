@@ -26,7 +26,7 @@ def run(bag=None, rate=1.0, fast=False, in_process=False, node_args=(), timeout_
     BagError if the bag is missing or unreadable, ReplayError if the node fails."""
     from corneal_cut_sim.bags.errors import BagError
     from corneal_cut_sim.bags.replay import replay
-    from corneal_cut_sim.bags.summary import _value
+    from corneal_cut_sim.bags.summary import diagnostic_number
     bag = Path(bag) if bag is not None else FIXTURE_2MM
     if not bag.exists():
         raise BagError(f"bag {bag} does not exist (the 2 mm/s fixture is in a source checkout "
@@ -44,7 +44,7 @@ def run(bag=None, rate=1.0, fast=False, in_process=False, node_args=(), timeout_
             "rejected": r.rejected(), "latency_p50_ms": p50 * 1e3, "latency_p99_ms": p99 * 1e3,
             "latency_max_ms": max(r.latency_s) * 1e3 if r.latency_s else math.nan,
             "real_time_factor": r.real_time_factor(), "wall_s": r.wall_s,
-            "node_real_time_factor": _value(diag, "real_time_factor_total")}
+            "node_real_time_factor": diagnostic_number(diag, "real_time_factor_total")}
     return {k: _finite_or_none(v) for k, v in rep.items()}
 
 

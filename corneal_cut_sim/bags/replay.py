@@ -21,6 +21,8 @@ what it answers.
   OUT_BAG through a temporary folder renamed into place. Bag timestamps are the simulated clock
   when the message arrived. If the node dies or stops answering, what was recorded is still
   written, with ``partial`` in the bag's custom_data and in the summary, and the replay fails.
+* The `replay` command prints a summary with the PQRST features of the axial force (over the
+  insertion and hold) and draws the force curve into ``OUT_BAG/force_curve.png``.
 
 rclpy is imported here only (the rest of :mod:`corneal_cut_sim.bags` runs without ROS).
 """
@@ -43,6 +45,8 @@ from corneal_cut_sim.bags.writer import CLOCK_TOPIC, POSE_TOPIC, SCENARIO_KEY, A
 
 #: custom_data key of an output bag that holds only part of the replay
 PARTIAL_KEY = "corneal_cut_sim.partial"
+#: the force curve's figure, written into the output bag's folder
+FORCE_CURVE_PNG = "force_curve.png"
 
 
 def default_node_command(node_args=()):
@@ -482,6 +486,30 @@ def _iop_pa(args, bag):
     return iop
 
 
+def _plot(args, result):
+    """OUT/force_curve.png (OUT, the output bag's folder): the axial force over the insertion
+    and hold against insertion and time, PQRST points marked, with the paper's values for the
+    bag's scenario (its velocity, the node's IOP) where the bag has one. Returns 0, or 2 if it
+    could not be written (the bag and the CSV are written already)."""
+    from corneal_cut_sim.figures import plot_run
+    from corneal_cut_sim.paper import paper_reference
+    trace = result.insertion_trace()
+    if len(trace) < 2:
+        print("  no force curve to plot (fewer than 2 wrenches matched a pose)")
+        return 0
+    scen = result.bag.scenario() or {}
+    ref = (paper_reference(float(scen["velocity_m_s"]), _iop_pa(args, result.bag))
+           if "velocity_m_s" in scen else None)
+    path = Path(args.out) / FORCE_CURVE_PNG
+    try:
+        plot_run(trace, path, title=f"replay of {args.bag} ({result.mode} mode)", reference=ref)
+    except (OSError, ValueError) as exc:
+        print(f"error: cannot write the plot {path}: {exc}", file=sys.stderr)
+        return 2
+    print(f"  wrote {path}")
+    return 0
+
+
 def _record(args, result):
     """--rerun / --spawn: the recording of the replay (after the bag and the CSV are written).
     Returns 0, or 2 if it could not be made."""
@@ -508,7 +536,7 @@ def _record(args, result):
 
 def main(args):
     """The `replay` subcommand (args from :mod:`corneal_cut_sim.bags.commands`)."""
-    from corneal_cut_sim.scenario.insertion import write_csv
+    from corneal_cut_sim.scenario.trace import write_csv
     recording = bool(getattr(args, "rerun", None) or getattr(args, "spawn", False))
     if recording:  # rerun missing or a bad rate: say so before anything runs
         from corneal_cut_sim.recording import RecordingError, import_rerun
@@ -537,11 +565,12 @@ def main(args):
     status = 0
     if args.csv:
         try:
-            write_csv(args.csv, result.rows())
+            write_csv(args.csv, result.trace())
             print(f"  wrote {args.csv}")
         except OSError as exc:
             print(f"error: cannot write the CSV {args.csv}: {exc}", file=sys.stderr)
             status = 2
+    status = max(status, _plot(args, result))
     if recording:  # last: a failed recording loses neither the bag nor the CSV
         status = max(status, _record(args, result))
     return status

@@ -1,13 +1,14 @@
-"""What a replay produced, without ROS: the wrenches matched to their poses, the rows of the
-`simulate` CSV, PQRST features, rejected inputs, latencies, and the printed summary."""
+"""What a replay produced, without ROS: the wrenches matched to their poses, their trace (as
+`simulate` writes it), PQRST features, rejected inputs, latencies, and the printed summary."""
 import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from corneal_cut_sim.analysis.features import extract_pqrst
+from corneal_cut_sim.analysis.features import describe_features, features_of
 from corneal_cut_sim.bags.writer import stamp_ns, typestore
 from corneal_cut_sim.scenario.keratome import quaternion_to_matrix
+from corneal_cut_sim.scenario.trace import Sample, Trace
 
 WRENCH_TOPIC = "/keratome/tissue_cf"
 MARKERS_TOPIC = "/cornea/markers"
@@ -79,7 +80,8 @@ def rejected_total(values):
     return sum(counts.values())
 
 
-def _value(values, key):
+def diagnostic_number(values, key):
+    """The number under `key` of diagnostic values ({key: text}); NaN if absent or not a number."""
     return _number(values.get(key))
 
 
@@ -128,10 +130,11 @@ class ReplayResult:
         scen = self.bag.scenario() or {}
         return origin, axis, float(scen.get("approach_m", 0.0))
 
-    def rows(self, moment_about="frame_origin"):
-        """(n, 12) rows of the simulate CSV (CSV_HEADER), one per matched wrench: time from the
-        first pose, insertion, wrench with moments about the tip, axial force -F.axis, and the
-        deleted elements / energies of the latest diagnostics before it (-1 / NaN if none)."""
+    def trace(self, moment_about="frame_origin"):
+        """The :class:`~corneal_cut_sim.scenario.trace.Trace` of the matched wrenches, one sample
+        each: time from the first pose, insertion, wrench with moments about the tip, axial force
+        -F.axis, and the deleted elements / energies of the latest diagnostics before it (-1 /
+        NaN if none)."""
         origin, axis, offset = self.insertion_frame()
         t0 = int(self.bag.stamp_ns[0])
         diag_at = self._diagnostics_by_arrival()
@@ -140,12 +143,13 @@ class ReplayResult:
             tip = self.bag.tip_m[k]
             torque = w.torque - np.cross(tip, w.force) if moment_about == "frame_origin" else w.torque
             d = diag_at(w)
-            deleted = _value(d, "deleted_elements")
-            out.append([(w.stamp_ns - t0) * 1e-9, float((tip - origin) @ axis) - offset,
-                        *w.force, *torque, -float(w.force @ axis),
-                        deleted if math.isfinite(deleted) else -1,
-                        _value(d, "kinetic_energy_j"), _value(d, "internal_energy_j")])
-        return np.array(out, dtype=float).reshape(-1, 12)
+            deleted = diagnostic_number(d, "deleted_elements")
+            out.append(Sample((w.stamp_ns - t0) * 1e-9, float((tip - origin) @ axis) - offset,
+                              w.force, torque, -float(w.force @ axis),
+                              int(deleted) if math.isfinite(deleted) else -1,
+                              diagnostic_number(d, "kinetic_energy_j"),
+                              diagnostic_number(d, "internal_energy_j")))
+        return Trace.from_samples(out)
 
     def _diagnostics_by_arrival(self):
         order = {id(w): i for i, w in enumerate(self.wrenches)}
@@ -162,15 +166,16 @@ class ReplayResult:
             return best
         return at
 
-    def features(self, rows=None):
-        """PQRST features (analysis.features) of the axial force up to the end of the hold
-        (the retract is left out: the insertion must not go backwards)."""
-        rows = self.rows() if rows is None else rows
-        if len(rows) < 3:
-            return None
-        back = np.flatnonzero(np.diff(rows[:, 1]) < -1e-12)
-        end = back[0] + 1 if back.size else len(rows)
-        return extract_pqrst(rows[:end, 0], rows[:end, 1], rows[:end, 8])
+    def insertion_trace(self, trace=None):
+        """The trace (default :meth:`trace`) over the insertion and hold: the retract is left
+        out, where the insertion goes back."""
+        return (self.trace() if trace is None else trace).until_retract()
+
+    def features(self, trace=None):
+        """features_of (analysis.features: PQRST and the cutting force) of the axial force over
+        the insertion and hold (:meth:`insertion_trace`); None for fewer than 3 samples."""
+        part = self.insertion_trace(trace)
+        return features_of(part) if len(part) >= 3 else None
 
     def real_time_factor(self):
         """Simulated time answered (first to last matched wrench) over the wall time."""
@@ -202,18 +207,16 @@ class ReplayResult:
         unanswered = len(bag) - len(m) - sum(rej.values())
         if unanswered > 0:
             lines.append(f"  unanswered      {unanswered} (neither a wrench nor a rejection seen)")
-        rows = self.rows()
-        if len(rows):
-            i = int(np.argmax(rows[:, 8]))
-            lines.append(f"  peak axial force {rows[i, 8]:.4f} N at t = {rows[i, 0]:.3f} s, "
-                         f"insertion {rows[i, 1] * 1e3:.3f} mm")
-            f = self.features(rows)
-            if f is not None and math.isfinite(f.plateau_force_n):
-                lines.append(f"  plateau (Q-R)   {f.plateau_force_n:.4f} N from "
-                             f"{f.q_time_s:.3f} s to {f.r_time_s:.3f} s"
-                             f"{'' if f.has_pqrst else ' (incomplete PQRST)'}")
-            else:
-                lines.append("  plateau (Q-R)   none found (no puncture drop in the curve)")
+        trace = self.insertion_trace()
+        if len(trace):
+            i = int(np.argmax(trace.axial_force_n))
+            lines.append(f"  peak axial force {trace.axial_force_n[i]:.4f} N at t = "
+                         f"{trace.time_s[i]:.3f} s, insertion {trace.insertion_m[i] * 1e3:.3f} mm")
+        f = self.features(trace)
+        if f is not None:
+            lines.append("  PQRST features of the axial force (insertion and hold):")
+            lines += [f"    {line}" for line in
+                      describe_features(f, reached_m=float(trace.insertion_m.max()))]
         p50, p99 = self.latency_percentiles()
         if math.isfinite(p50):
             lines.append(f"  latency pose->wrench p50 {p50 * 1e3:.2f} ms, p99 {p99 * 1e3:.2f} ms")

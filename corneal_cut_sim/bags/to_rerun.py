@@ -1,5 +1,5 @@
 """A rerun recording of a replay, built from what the harness received over DDS (no session,
-no ROS): the wrench stream of ``/keratome/tissue_cf`` (its rows, as in the replay's CSV), the
+no ROS): the wrench stream of ``/keratome/tissue_cf`` (its trace, as in the replay's CSV), the
 surface, cut and blade of the ``/cornea/markers`` TRIANGLE_LIST markers, and the bag's measured
 force ``/keratome/measured_cf`` where it has one. Everything on ``sim_time`` = header stamp
 minus the stamp of the bag's first pose (the CSV's time column); see
@@ -51,12 +51,12 @@ def read_measured(path):
 
 def record_replay(rec, result, markers=(), measured=()):
     """Log a replay into rec (a :class:`~corneal_cut_sim.recording.Recorder`): result, a
-    ReplayResult (its rows: one force sample per matched wrench, the CSV's rows); markers:
+    ReplayResult (its trace: one force sample per matched wrench, the CSV's rows); markers:
     serialized MarkerArrays as received [(log ns, data)]; measured: [(stamp ns, force (3,))],
     its axial force -F . axis with the replay's insertion axis (the convention of the
     simulated force). Returns the number of force samples logged."""
     t0 = int(result.bag.stamp_ns[0])
-    rows = result.rows()
+    trace = result.trace()
     apex = 0.0
     frames = []
     for _log_ns, data in markers:
@@ -71,11 +71,10 @@ def record_replay(rec, result, markers=(), measured=()):
     rec.setup_static(apex_z=apex)
     for t, ml in frames:
         rec.log_markers(t, ml)
-    for r in rows:
-        ie = r[11]
-        rec.log_wrench(r[0], r[2:8], r[8], r[10] / ie if ie > 0 else None, r[9])
+    for s in trace:
+        rec.log_wrench(s.time_s, s.wrench, s.axial_force_n, s.energy_ratio, s.deleted_elements)
     if len(measured):
         _origin, axis, _offset = result.insertion_frame()
         for s, f in sorted(measured, key=lambda m: m[0]):
             rec.log_measured((s - t0) * 1e-9, -float(np.asarray(f) @ axis))
-    return len(rows)
+    return len(trace)

@@ -12,8 +12,6 @@ relaxation), approach (`approach_m` to the surface), constant-speed insertion ov
 then the blade holds still for `hold_s`.
 """
 import math
-import os
-import tempfile
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -23,14 +21,12 @@ from corneal_cut_sim.fe.material import CorneaMaterial
 from corneal_cut_sim.scenario.eye_mesh import EyeGeometry
 from corneal_cut_sim.scenario.keratome import Keratome
 from corneal_cut_sim.scenario.session import CuttingSession
+from corneal_cut_sim.scenario.trace import Sample, Trace
 from corneal_cut_sim.units import PA_PER_MMHG, mmhg_to_pa, pa_to_mmhg
 
 #: Eq. 4 failure stress A (puncture): provisional, the paper states neither A nor a puncture
 #: force; `calibrate` fits the edge resistance instead (the paper's cutting forces)
 PROVISIONAL_FAILURE_STRESS_PA = 1.0e6
-
-CSV_HEADER = ("time_s,insertion_m,force_x_n,force_y_n,force_z_n,torque_x_nm,torque_y_nm,"
-              "torque_z_nm,axial_force_n,deleted_elements,kinetic_energy_j,internal_energy_j")
 
 
 @dataclass
@@ -125,53 +121,38 @@ class Insertion:
         cfg = self.cfg
         return self.tip0 + cfg.velocity_m_s * min(max(t, 0.0), cfg.move_s) * self.axis
 
-    def row(self, t, wrench):
-        """One CSV row (12,) at time t (s) for the session's current state."""
+    def sample(self, t, wrench):
+        """The :class:`~corneal_cut_sim.scenario.trace.Sample` at time t (s) for the session's
+        current state; wrench (6,) N, N m about the tip."""
         cfg = self.cfg
         travel = float((self.tip_at(t) - self.tip0) @ self.axis)
         e = self.session.energies()
-        return np.array([t, travel - cfg.approach_m, *wrench, -float(wrench[:3] @ self.axis),
-                         float(self.session.deleted_elements), e["kinetic"], e["internal"]])
+        w = np.asarray(wrench, dtype=float)
+        return Sample(float(t), travel - cfg.approach_m, w[:3].copy(), w[3:6].copy(),
+                      -float(w[:3] @ self.axis), int(self.session.deleted_elements),
+                      float(e["kinetic"]), float(e["internal"]))
 
     def run(self, progress=None, on_sample=None):
-        """Approach, insert and hold, from the pressurised state. Returns rows (n, 12) as in
-        CSV_HEADER. on_sample(t, row, session) is called after every sample (rerun logging).
-        Sets breach_time_s: the first sample (s) at which the tissue had failed (the puncture,
-        Eq. 4 on the nonlocal element stress), NaN if it never did."""
+        """Approach, insert and hold, from the pressurised state. Returns the
+        :class:`~corneal_cut_sim.scenario.trace.Trace`. on_sample(sample, session) is called
+        after every sample (rerun logging). Sets breach_time_s: the first sample (s) at which the
+        tissue had failed (the puncture, Eq. 4 on the nonlocal element stress), NaN if it never
+        did."""
         s = self.session
         s.reset()
         s.place_blade(self.tip0, self.rotation)
         n_move, n_hold = self.sample_counts()
         dt = 1.0 / self.cfg.sample_rate_hz
-        rows = np.zeros((n_move + n_hold + 1, 12))
+        samples = []
         self.breach_time_s = float("nan")
         for k in range(n_move + n_hold + 1):
             t = k * dt
             w = s.advance_to_pose(t, self.tip_at(t), self.rotation) if k else s.wrench()
-            rows[k] = self.row(t, w)
+            samples.append(self.sample(t, w))
             if s.breached and not math.isfinite(self.breach_time_s):
                 self.breach_time_s = t
             if on_sample:
-                on_sample(t, rows[k], s)
+                on_sample(samples[-1], s)
             if progress:
                 progress()
-        return rows
-
-
-def write_csv(path, rows):
-    """Write rows under CSV_HEADER atomically (a temporary file renamed into place)."""
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".csv", dir=folder)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(CSV_HEADER + "\n")
-            for r in rows:
-                r = np.asarray(r, dtype=float) + 0.0  # no negative zeros
-                fh.write(",".join([f"{r[0]:.6f}", f"{r[1]:.9e}"] + [f"{v:.9e}" for v in r[2:9]]
-                                  + [str(int(r[9]))] + [f"{v:.9e}" for v in r[10:]]) + "\n")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+        return Trace.from_samples(samples)
