@@ -18,6 +18,10 @@ Rules (thresholds are arguments with these defaults):
 * T: first sample after S with force <= onset_n.
 The curve has the PQRST shape when all five exist in order and the plateau Q-R spans at least
 `min_plateau_m` (0.3 mm) of insertion.
+
+:func:`features_of` adds the cutting force (mean from Q to full width) to these for a trace;
+validate, calibrate and the replay summary all use it, and :func:`describe_features` is the
+text the replay prints.
 """
 import math
 from dataclasses import asdict, dataclass
