@@ -21,7 +21,8 @@ import yaml
 from corneal_cut_sim.config import CALIBRATION_FILE, config_dir
 from corneal_cut_sim.paper import load_paper_targets
 from corneal_cut_sim.units import condition_label, mm_s_to_m_s, pa_to_mmhg
-from corneal_cut_sim.validation import features_of, run_grid
+from corneal_cut_sim.analysis.features import features_of
+from corneal_cut_sim.validation import run_grid
 
 FIT_VELOCITY_M_S = mm_s_to_m_s(2.0)
 FIT_MARGIN_M = 0.3e-3  # travel past full width in the fit's runs
