@@ -18,6 +18,7 @@ import numpy as np
 import yaml
 
 from corneal_cut_sim.config import config_dir
+from corneal_cut_sim.errors import CornealCutSimError
 from corneal_cut_sim.fe.material import CorneaMaterial
 from corneal_cut_sim.paper import load_paper_targets
 from corneal_cut_sim.units import condition_label, mm_s_to_m_s, pa_to_mmhg
@@ -27,6 +28,10 @@ CALIBRATION_FILE = "calibration.yaml"
 FIT_VELOCITY_M_S = mm_s_to_m_s(2.0)
 FIT_MARGIN_M = 0.3e-3  # travel past full width in the fit's runs
 PEAK_TRAVEL_M = 1.2e-3  # travel of the puncture (stage 1) runs
+
+
+class CalibrationError(CornealCutSimError, RuntimeError):
+    """The fit cannot go on: a run of an evaluation lacks the feature it is fitted on."""
 
 
 def fit_conditions(targets=None):
@@ -103,7 +108,7 @@ def _secant_fit(residuals, x_start, conditions, name, max_evaluations, xtol, log
         if log:
             log(f"{name} = {a / 1e6:.4f} MPa: residuals {np.round(res, 4).tolist()} N")
         if not np.all(np.isfinite(res)):
-            raise RuntimeError(f"feature not found at {name} = {a:.4g} Pa: cannot calibrate")
+            raise CalibrationError(f"feature not found at {name} = {a:.4g} Pa: cannot calibrate")
         cache[log_a] = float(np.mean(res))
         return cache[log_a]
 

@@ -1,112 +1,118 @@
-"""`corneal-cut-sim` command line. Units at this edge are SI unless an option says otherwise."""
+"""`corneal-cut-sim` command line. Units at this edge are SI unless an option says otherwise.
+
+The boundary: a :class:`~corneal_cut_sim.errors.CornealCutSimError` (bad input, config or
+output path, a bag, a node, a recording, an unstable run) is printed as one line
+``error: <message>`` on stderr, exit 2; any other exception is a bug and keeps its traceback,
+exit 1. Commands raise, they print no errors themselves. Output paths follow
+:mod:`corneal_cut_sim.outputs`: checked before any work, never overwritten."""
 import argparse
 import sys
+import traceback
+
+from corneal_cut_sim.errors import CornealCutSimError, InputError
 
 
-def _progress(total, desc):
-    """A tqdm bar on a terminal, silent otherwise."""
-    from tqdm import tqdm
-    bar = tqdm(total=total, desc=desc, disable=not sys.stderr.isatty(), leave=False)
-    return bar
+def number_list(kind=float):
+    """argparse type: comma-separated numbers of `kind` -> list (bad text: a usage error)."""
+    def parse(text):
+        try:
+            return [kind(v) for v in text.split(",") if v.strip()]
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"must be comma-separated {'integers' if kind is int else 'numbers'}, "
+                f"got {text!r}") from None
+    parse.__name__ = f"{kind.__name__} list"
+    return parse
 
 
 def cmd_demo(args):
+    from corneal_cut_sim import progress
     from corneal_cut_sim.config import load_material
-    from corneal_cut_sim.fe.errors import FEInputError
     from corneal_cut_sim.verification import demo_report
+    material = load_material(args.material)
+    bar = progress.bar(6, "uniaxial tension")
     try:
-        material = load_material(args.material)
-    except FEInputError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    bar = _progress(6, "uniaxial tension")
-    text, worst = demo_report(material, progress=bar.update)
-    bar.close()
+        text, worst = demo_report(material, progress=bar.update)
+    finally:
+        bar.close()
     print(text)
     return 0 if worst < 0.01 else 1
 
 
 def cmd_bench(args):
-    from corneal_cut_sim import bench
+    import json
+    from corneal_cut_sim import bench, progress
     if args.node:  # the node over DDS instead of the element table
-        import json
-        from corneal_cut_sim.bags.errors import BagError, ReplayError
-        try:
-            r = bench.node_replay(args.bag, rate=args.rate, fast=args.fast,
-                                  in_process=args.in_process)
-        except (BagError, ReplayError) as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 2
+        r = bench.node_replay(args.bag, rate=args.rate, fast=args.fast,
+                              in_process=args.in_process)
         print(json.dumps({"node": r}, indent=2) if args.json else bench.format_node(r))
         return 0
     if args.scenario:  # real-time factor of the simulate insertion instead of the element table
-        import json
         r = bench.scenario_rtf(mesh=args.mesh)
         print(json.dumps({"scenario": r}, indent=2) if args.json else bench.format_scenario(r))
         return 0
     if args.rerun:  # the recording's size and overhead instead of the element table
-        import json
-        from corneal_cut_sim.recording import RecordingError
-        try:
-            r = bench.recording_cost(mesh_rate_hz=args.rerun_mesh_hz)
-        except RecordingError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 2
+        r = bench.recording_cost(mesh_rate_hz=args.rerun_mesh_hz)
         print(json.dumps({"recording": r}, indent=2) if args.json else bench.format_recording(r))
         return 0
-    sizes = tuple(int(s) for s in args.sizes.split(","))
-    threads = tuple(int(t) for t in args.threads.split(","))
+    sizes, threads = tuple(args.sizes), tuple(args.threads)
     bad = [s for s in sizes if s not in bench.SIZES]
     if bad:
-        print(f"error: --sizes must be among {sorted(bench.SIZES)}, got {bad}", file=sys.stderr)
-        return 2
-    bar = _progress(len(sizes) * len(threads), "bench")
-    report = bench.run(sizes, threads, min_time=args.min_time, progress=lambda row: bar.update())
-    bar.close()
+        raise InputError(f"--sizes must be among {sorted(bench.SIZES)}, got {bad}")
+    bar = progress.bar(len(sizes) * len(threads), "bench")
+    try:
+        report = bench.run(sizes, threads, min_time=args.min_time,
+                           progress=lambda row: bar.update())
+    finally:
+        bar.close()
     print(bench.main_json(report) if args.json else bench.format_table(report))
     return 0
 
 
 def cmd_simulate(args):
+    from corneal_cut_sim import outputs, progress
     from corneal_cut_sim.config import load_insertion_config
-    from corneal_cut_sim.fe.errors import FEInputError, InstabilityError
-    from corneal_cut_sim.recording import RecordingError, finish_recording, recorder_from_args
-    from corneal_cut_sim.scenario.insertion import Insertion, write_csv
+    from corneal_cut_sim.recording import claim_cli_output, finish_recording, recorder_from_args
     from corneal_cut_sim.units import mm_s_to_m_s, mmhg_to_pa
-    recorder = None
-    try:
-        if not args.velocity_mm_s > 0:
-            raise FEInputError(f"--velocity-mm-s must be positive, got {args.velocity_mm_s}")
-        if not 0.0 <= args.iop_mmhg <= 60.0:
-            raise FEInputError(f"--iop-mmhg must lie in 0-60 mmHg, got {args.iop_mmhg}")
-        cfg = load_insertion_config(args.config, velocity_m_s=mm_s_to_m_s(args.velocity_mm_s),
-                                    iop_pa=mmhg_to_pa(args.iop_mmhg), mesh=args.mesh)
-        recorder = recorder_from_args(args, title=f"keratome insertion at {args.velocity_mm_s:g} "
-                                      f"mm/s, IOP {args.iop_mmhg:g} mmHg ({args.mesh} mesh)")
-        run = Insertion(cfg)
-        bar = _progress(sum(run.sample_counts()) + 1, "insertion")
-        rows = run.run(progress=bar.update, on_sample=recorder.on_sample if recorder else None)
-        bar.close()
-    except (FEInputError, InstabilityError, RecordingError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        finish_recording(recorder)  # what was recorded up to the failure is worth keeping
-        return 2
-    write_csv(args.out, rows)
-    print(f"wrote {args.out}: {len(rows)} samples, peak axial force {rows[:, 8].max():.4f} N, "
-          f"{int(rows[-1, 9])} elements deleted")
-    status = finish_recording(recorder)  # after the CSV: a failed recording loses nothing else
+    if not args.velocity_mm_s > 0:
+        raise InputError(f"--velocity-mm-s must be positive, got {args.velocity_mm_s}")
+    if not 0.0 <= args.iop_mmhg <= 60.0:
+        raise InputError(f"--iop-mmhg must lie in 0-60 mmHg, got {args.iop_mmhg}")
+    cfg = load_insertion_config(args.config, velocity_m_s=mm_s_to_m_s(args.velocity_mm_s),
+                                iop_pa=mmhg_to_pa(args.iop_mmhg), mesh=args.mesh)
+    outputs.claim_file(args.out, "--out")  # before any work: the run is never lost at the end
     if args.plot:
-        from corneal_cut_sim.figures import plot_run
-        from corneal_cut_sim.paper import paper_reference
+        outputs.claim_file(args.plot, "--plot")
+    claim_cli_output(args)
+    title = (f"keratome insertion at {args.velocity_mm_s:g} mm/s, IOP {args.iop_mmhg:g} mmHg "
+             f"({args.mesh} mesh)")
+    recorder = recorder_from_args(args, title=title)
+    try:
+        with progress.stage(f"building the pressurised eye ({args.mesh} mesh; a first run "
+                            "also compiles the kernels)"):
+            from corneal_cut_sim.scenario.insertion import Insertion, write_csv
+            run = Insertion(cfg)
+        bar = progress.bar(sum(run.sample_counts()) + 1, "insertion", unit="sample")
         try:
-            plot_run(rows, args.plot, title=f"keratome insertion at {args.velocity_mm_s:g} mm/s, "
-                                            f"IOP {args.iop_mmhg:g} mmHg ({args.mesh} mesh)",
-                     reference=paper_reference(cfg.velocity_m_s, cfg.iop_pa))
-        except (OSError, ValueError) as exc:  # the CSV is already written
-            print(f"error: cannot write the plot {args.plot}: {exc}", file=sys.stderr)
-            return 2
-        print(f"wrote {args.plot}")
-    return status
+            rows = run.run(progress=bar.update, on_sample=recorder.on_sample if recorder else None)
+        finally:
+            bar.close()
+        with outputs.writing(args.out):
+            write_csv(args.out, rows)
+        print(f"wrote {args.out}: {len(rows)} samples, peak axial force {rows[:, 8].max():.4f} N, "
+              f"{int(rows[-1, 9])} elements deleted")
+        if args.plot:
+            from corneal_cut_sim.figures import plot_run
+            from corneal_cut_sim.paper import paper_reference
+            with outputs.writing(args.plot):
+                plot_run(rows, args.plot, title=title,
+                         reference=paper_reference(cfg.velocity_m_s, cfg.iop_pa))
+            print(f"wrote {args.plot}")
+    finally:
+        if recorder is not None:
+            recorder.close()  # what was recorded up to a failure is kept
+    finish_recording(recorder)  # last: a failed recording loses no other output
+    return 0
 
 
 def cmd_node(args):
@@ -121,114 +127,154 @@ def _scenario_config(args, **overrides):
 
 def cmd_validate(args):
     import os
+    from corneal_cut_sim import outputs, progress
     from corneal_cut_sim import validation as V
-    from corneal_cut_sim.fe.errors import FEInputError, InstabilityError
     from corneal_cut_sim.figures import plot_validation
+    from corneal_cut_sim.recording import claim_cli_output
     from corneal_cut_sim.scenario.insertion import write_csv
     from corneal_cut_sim.units import condition_label, mmhg_to_pa, pa_to_mmhg
-    recordings = None
+    cfg = _scenario_config(args)
+    conditions = V.grid(tuple(args.velocities_mm_s), tuple(args.iops_mmhg))
+    for v, p in conditions:
+        if not (v > 0 and 0 <= p <= mmhg_to_pa(60.0)):
+            raise InputError(f"bad grid point {v * 1e3:g} mm/s, {pa_to_mmhg(p):g} mmHg")
+    recordings = _run_recordings(args)  # rerun missing: stop here
+    outputs.claim_folder(args.out, "--out")
+    claim_cli_output(args, per_run=True)
     try:
-        vel = tuple(float(v) for v in args.velocities_mm_s.split(","))
-        iops = tuple(float(p) for p in args.iops_mmhg.split(","))
-        cfg = _scenario_config(args)
-        conditions = V.grid(vel, iops)
-        for v, p in conditions:
-            if not (v > 0 and 0 <= p <= mmhg_to_pa(60.0)):
-                raise FEInputError(f"bad grid point {v * 1e3:g} mm/s, {pa_to_mmhg(p):g} mmHg")
-        os.makedirs(args.out, exist_ok=True)
-        if args.rerun or args.spawn:  # one recording per run; rerun missing: stop here
-            from corneal_cut_sim.recording import RecordingError, RunRecordings
-            try:
-                recordings = RunRecordings(args.rerun, spawn=args.spawn,
-                                           mesh_rate_hz=args.rerun_mesh_hz)
-            except RecordingError as exc:
-                print(f"error: {exc}", file=sys.stderr)
-                return 2
         per_run = sum(cfg.sample_counts()) + 1
-        bar = _progress(len(conditions) * per_run, "validate")
+        bar = progress.bar(len(conditions) * per_run, "validate", unit="sample")
         breach = {}
-        results = V.run_grid(cfg, conditions, progress=bar.update, breach_times=breach,
-                             on_sample_factory=recordings and recordings.factory)
-        bar.close()
+        try:
+            results = V.run_grid(cfg, conditions, progress=bar.update, breach_times=breach,
+                                 on_sample_factory=recordings and recordings.factory)
+        finally:
+            bar.close()
         checks, check_runs = [], {}
         if args.checks:
-            bar = _progress(3 * per_run, "checks")
-            checks, check_runs = V.sensitivity_checks(cfg, progress=bar.update)
-            bar.close()
-    except OSError as exc:
-        print(f"error: cannot write to {args.out}: {exc}", file=sys.stderr)
-        return 2
-    except ValueError as exc:
-        print(f"error: --velocities-mm-s / --iops-mmhg must be comma-separated numbers ({exc})",
-              file=sys.stderr)
-        return 2
-    except (FEInputError, InstabilityError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
+            bar = progress.bar(3 * per_run, "checks", unit="sample")
+            try:
+                checks, check_runs = V.sensitivity_checks(cfg, progress=bar.update)
+            finally:
+                bar.close()
+        with outputs.writing(args.out):
+            for (v, p), rows in results.items():
+                write_csv(os.path.join(args.out, f"run_{condition_label(v, p)}.csv"), rows)
+            for name, rows in check_runs.items():
+                write_csv(os.path.join(args.out, f"check_{name}.csv"), rows)
+            table, feats = V.compare(results, breach_times=breach)
+            table += checks
+            header = (f"Mesh `{cfg.mesh}`{' (half model)' if cfg.half else ''}, failure stress "
+                      f"A = {cfg.material.failure_stress_pa / 1e6:.4g} MPa, edge resistance "
+                      f"sigma_c = {cfg.material.edge_resistance_pa / 1e6:.4g} MPa, mass scaling "
+                      f"{cfg.mass_scale_factor:g}, {len(results)} runs.")
+            V.write_outputs(args.out, table, feats, header)
+            for absc in ("insertion", "time"):
+                plot_validation(results, os.path.join(args.out, f"validation_{absc}.png"),
+                                title=f"keratome insertion, {cfg.mesh} mesh", abscissa=absc)
+    finally:
         if recordings is not None:
-            recordings.finish()  # what was recorded up to the failure
-        return 2
-    for (v, p), rows in results.items():
-        write_csv(os.path.join(args.out, f"run_{condition_label(v, p)}.csv"), rows)
-    for name, rows in check_runs.items():
-        write_csv(os.path.join(args.out, f"check_{name}.csv"), rows)
-    table, feats = V.compare(results, breach_times=breach)
-    table += checks
-    header = (f"Mesh `{cfg.mesh}`{' (half model)' if cfg.half else ''}, failure stress A = "
-              f"{cfg.material.failure_stress_pa / 1e6:.4g} MPa, edge resistance sigma_c = "
-              f"{cfg.material.edge_resistance_pa / 1e6:.4g} MPa, mass scaling "
-              f"{cfg.mass_scale_factor:g}, {len(results)} runs.")
-    V.write_outputs(args.out, table, feats, header)
-    for absc in ("insertion", "time"):
-        plot_validation(results, os.path.join(args.out, f"validation_{absc}.png"),
-                        title=f"keratome insertion, {cfg.mesh} mesh", abscissa=absc)
+            recordings.close()  # what was recorded up to a failure is kept
     print(header)
     print(V.format_table(table))
     print(f"wrote {args.out}/validation.md, validation.json, validation_insertion.png, "
           f"validation_time.png and the run CSVs")
     met = [r["met"] for r in table if r["met"] is not None]
     print(f"goals met: {sum(met)} of {len(met)}")
-    # last: a failed recording loses no other output (exit code 2)
-    return recordings.finish() if recordings is not None else 0
+    if recordings is not None:
+        recordings.finish()  # last: a failed recording loses no other output
+    return 0
+
+
+def _run_recordings(args):
+    """A recording.RunRecordings for --rerun / --spawn (one recording per run), else None.
+    Raises RecordingError before any run if rerun-sdk is missing."""
+    if not (args.rerun or args.spawn):
+        return None
+    from corneal_cut_sim.recording import RunRecordings
+    return RunRecordings(args.rerun, spawn=args.spawn, mesh_rate_hz=args.rerun_mesh_hz)
 
 
 def cmd_calibrate(args):
-    from corneal_cut_sim.calibration import calibrate, write_calibration
-    from corneal_cut_sim.fe.errors import FEInputError, InstabilityError
-    recordings = None
-    if args.rerun or args.spawn:  # one recording per run; rerun missing: stop here
-        from corneal_cut_sim.recording import RecordingError, RunRecordings
-        try:
-            recordings = RunRecordings(args.rerun, spawn=args.spawn, mesh_rate_hz=args.rerun_mesh_hz)
-        except RecordingError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 2
+    import os
+    from corneal_cut_sim import outputs
+    from corneal_cut_sim.calibration import CALIBRATION_FILE, calibrate, write_calibration
+    from corneal_cut_sim.config import config_dir
+    from corneal_cut_sim.recording import claim_cli_output
+    cfg = _scenario_config(args)
+    recordings = _run_recordings(args)  # rerun missing: stop here
+    if args.out:
+        out = outputs.claim_file(args.out, "--out")
+    else:  # the bundled calibration, refitted in place (the one output that is replaced)
+        out = outputs.claim_file(os.path.join(config_dir(), CALIBRATION_FILE), replace=True)
+    claim_cli_output(args, per_run=True)
     try:
-        cfg = _scenario_config(args)
         result = calibrate(cfg, max_evaluations=args.max_evaluations,
                            log=lambda m: print(m, flush=True), recordings=recordings)
-    except (FEInputError, InstabilityError, RuntimeError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        with outputs.writing(out):
+            path = write_calibration(result, cfg.mesh, os.fspath(out))
+    finally:
         if recordings is not None:
-            recordings.finish()
-        return 2
-    path = write_calibration(result, cfg.mesh, args.out)
+            recordings.close()  # what was recorded up to a failure is kept
     print(f"A = {result['failure_stress_pa'] / 1e6:.4f} MPa (rms peak error "
           f"{result['rms_peak_error_n']:.4f} N), sigma_c = {result['cutting_stress_pa'] / 1e6:.4f} "
           f"MPa (rms cutting-force error {result['rms_error_n']:.4f} N); wrote {path}")
-    return recordings.finish() if recordings is not None else 0  # last: nothing else is lost
+    if recordings is not None:
+        recordings.finish()  # last: a failed recording loses no other output
+    return 0
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose usage errors are InputErrors: one line, exit 2, as every other
+    bad input."""
+
+    def error(self, message):
+        raise InputError(f"{self.prog}: {message} (see {self.prog} --help)")
+
+
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """--help with each option's default, where it has one."""
+
+    def _get_help_string(self, action):
+        if action.default in (None, False, []) or action.default is argparse.SUPPRESS:
+            return action.help
+        return super()._get_help_string(action)
+
+
+def mesh_option(parser, help="mesh preset"):
+    """--mesh, with the presets of the mesh registry (scenario.eye_mesh.PRESETS) as choices."""
+    from corneal_cut_sim.scenario.eye_mesh import PRESETS
+    parser.add_argument("--mesh", default="realtime", choices=tuple(PRESETS), help=help)
+
+
+SCENARIO_CONFIG_HELP = "scenario YAML (SI units); unset keys keep the library defaults"
 
 
 def build_parser():
-    p = argparse.ArgumentParser(prog="corneal-cut-sim", description=__doc__)
-    sub = p.add_subparsers(dest="command", required=True)
-    d = sub.add_parser("demo", help="run the bundled default problem and print its result")
+    p = _Parser(prog="corneal-cut-sim", formatter_class=HelpFormatter,
+                description="Real-time explicit FE simulation of keratome cutting of a "
+                "pressurised ovine cornea: the model (simulate, validate, calibrate), the ROS 2 "
+                "node (node) and its bag replay (make-bags, replay). `corneal-cut-sim COMMAND "
+                "--help` gives each command's options and defaults. Bad input: one line on "
+                "stderr, exit 2.")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    d = sub.add_parser("demo", help="run the bundled default problem and print its result",
+                       description="The FE core's verification problem: uniaxial tension of "
+                       "the cornea material against the closed form of Eq. 1. Exit 1 if the "
+                       "worst relative error reaches 1 %.")
     d.add_argument("--material", default=None,
                    help="material YAML (default: the bundled config/cornea_material.yaml)")
     d.set_defaults(func=cmd_demo)
-    b = sub.add_parser("bench", help="element-steps per second of the explicit step")
+    b = sub.add_parser("bench", help="element-steps per second of the explicit step",
+                       description="Speed, reported and never asserted: element-steps per "
+                       "second of the whole explicit step next to a bare hex8 force kernel, on "
+                       "each size and thread count. --scenario, --rerun and --node time other "
+                       "things instead (see each).")
     b.add_argument("--json", action="store_true", help="print one JSON object")
-    b.add_argument("--sizes", default="2000,10000,80000", help="nominal element counts")
-    b.add_argument("--threads", default="1,2", help="numba thread counts")
+    b.add_argument("--sizes", type=number_list(int), default="2000,10000,80000",
+                   help="nominal element counts, comma-separated")
+    b.add_argument("--threads", type=number_list(int), default="1,2",
+                   help="numba thread counts, comma-separated")
     b.add_argument("--min-time", type=float, default=0.5, help="seconds per timing (s)")
     b.add_argument("--rerun", action="store_true",
                    help="instead: size and overhead of a rerun recording of a short 2 mm/s run")
@@ -236,7 +282,7 @@ def build_parser():
                    help="mesh frames per simulated second for --rerun (default: the recorder's)")
     b.add_argument("--scenario", action="store_true",
                    help="instead: real-time factor of the simulate insertion (half and whole eye)")
-    b.add_argument("--mesh", default="realtime", help="mesh preset for --scenario")
+    mesh_option(b, "mesh preset for --scenario")
     b.add_argument("--node", action="store_true",
                    help="instead: replay the 2 mm/s fixture through the node over DDS at real "
                         "time; pose->wrench latency and real-time factor")
@@ -246,46 +292,84 @@ def build_parser():
                    help="for --node: each pose after the last wrench (throughput, not latency)")
     b.add_argument("--in-process", action="store_true", help="for --node: node in this process")
     b.set_defaults(func=cmd_bench)
-    sm = sub.add_parser("simulate", help="one keratome insertion into the pressurised cornea -> CSV")
+    sm = sub.add_parser("simulate", help="one keratome insertion into the pressurised cornea -> CSV",
+                        description="One keratome insertion at constant speed into the "
+                        "pressurised cornea: approach, insertion, hold. Writes the force "
+                        "history as CSV (200 Hz samples), optionally a PNG and a rerun "
+                        "recording. Outputs are checked before the run and never overwritten.")
     sm.add_argument("--velocity-mm-s", type=float, required=True, help="blade speed (mm/s)")
     sm.add_argument("--iop-mmhg", type=float, required=True, help="intraocular pressure (mmHg)")
-    sm.add_argument("--mesh", default="realtime", help="mesh preset: realtime or paper")
-    sm.add_argument("--config", default=None, help="scenario YAML (SI units)")
-    sm.add_argument("--out", required=True, help="CSV path")
-    sm.add_argument("--plot", default=None, help="PNG path: force against insertion and time")
+    mesh_option(sm)
+    sm.add_argument("--config", default=None, help=SCENARIO_CONFIG_HELP)
+    sm.add_argument("--out", required=True, help="CSV path (must not exist; folders are created)")
+    sm.add_argument("--plot", default=None,
+                    help="PNG path: force against insertion and time (must not exist)")
     from corneal_cut_sim.recording import add_cli_args as add_rerun_args
     add_rerun_args(sm)
     sm.set_defaults(func=cmd_simulate)
     from corneal_cut_sim.bags.commands import add_subcommands as add_bag_commands
     add_bag_commands(sub)  # make-bags, replay
-    va = sub.add_parser("validate", help="the paper's grid (1, 2 mm/s x 15-18 mmHg) against the paper")
-    va.add_argument("--mesh", default="realtime", help="mesh preset: realtime or paper")
-    va.add_argument("--config", default=None, help="scenario YAML (SI units)")
-    va.add_argument("--out", required=True, help="output folder")
-    va.add_argument("--velocities-mm-s", default="1,2", help="comma-separated blade speeds (mm/s)")
-    va.add_argument("--iops-mmhg", default="15,16,17,18", help="comma-separated IOPs (mmHg)")
+    va = sub.add_parser("validate", help="the paper's grid (1, 2 mm/s x 15-18 mmHg) against the paper",
+                        description="Runs the insertion on a grid of blade speeds and IOPs, "
+                        "extracts the PQRST features of each force curve and compares them "
+                        "with the paper's values. Writes validation.md, validation.json, two "
+                        "PNGs and one CSV per run into a new or empty folder.")
+    mesh_option(va)
+    va.add_argument("--config", default=None, help=SCENARIO_CONFIG_HELP)
+    va.add_argument("--out", required=True, help="output folder (new or empty)")
+    va.add_argument("--velocities-mm-s", type=number_list(), default="1,2",
+                    help="comma-separated blade speeds (mm/s)")
+    va.add_argument("--iops-mmhg", type=number_list(), default="15,16,17,18",
+                    help="comma-separated IOPs (mmHg)")
     va.add_argument("--checks", action="store_true",
                     help="also: mass scaling halved and the refined mesh at 2 mm/s, 15 mmHg")
-    add_rerun_args(va)  # --rerun FOLDER or FILE.rrd: one recording per run
+    add_rerun_args(va, per_run=True)
     va.set_defaults(func=cmd_validate)
     ca = sub.add_parser("calibrate",
-                        help="fit A and the edge resistance on the paper's 2 mm/s values")
-    ca.add_argument("--mesh", default="realtime", help="mesh preset: realtime or paper")
-    ca.add_argument("--config", default=None, help="scenario YAML (SI units)")
-    ca.add_argument("--out", default=None, help="calibration YAML (default config/calibration.yaml)")
-    ca.add_argument("--max-evaluations", type=int, default=8, help="model evaluations per strength (2 runs each)")
-    add_rerun_args(ca)  # --rerun FOLDER or FILE.rrd: one recording per run
+                        help="fit A and the edge resistance on the paper's 2 mm/s values",
+                        description="Fits the failure stress A on the peaks the paper's 2 mm/s "
+                        "cutting force and drop imply, then the edge resistance sigma_c on its "
+                        "cutting forces (two insertions per evaluation). Without --out it "
+                        "replaces the bundled config/calibration.yaml, which simulate, validate "
+                        "and the node read.")
+    mesh_option(ca)
+    ca.add_argument("--config", default=None, help=SCENARIO_CONFIG_HELP)
+    ca.add_argument("--out", default=None,
+                    help="calibration YAML, must not exist (default: replace the bundled "
+                         "config/calibration.yaml)")
+    ca.add_argument("--max-evaluations", type=int, default=8,
+                    help="model evaluations per strength (2 runs each)")
+    add_rerun_args(ca, per_run=True)
     ca.set_defaults(func=cmd_calibrate)
-    n = sub.add_parser("node", help="run the rclpy cutting node (same as the cutting_node script)")
+    n = sub.add_parser("node", help="run the rclpy cutting node (same as the cutting_node script)",
+                       description="The rclpy cutting node: keratome poses in, tissue wrenches, "
+                       "markers and diagnostics out (see msg_docs/). Runs until Ctrl-C.")
     n.add_argument("--ros-args", dest="ros_args", nargs=argparse.REMAINDER, default=[],
                    help="ROS arguments: -p name:=value, -r from:=to, --params-file FILE")
     n.set_defaults(func=cmd_node)
+    for parser in sub.choices.values():  # one help layout for every subcommand
+        parser.formatter_class = HelpFormatter
     return p
 
 
+def _one_line(exc):
+    """The error's message on one line."""
+    return "; ".join(line.strip() for line in str(exc).splitlines() if line.strip()) \
+        or type(exc).__name__
+
+
 def main(argv=None):
-    args = build_parser().parse_args(argv)
-    return args.func(args)
+    """Run one command; returns the exit status: 0 done, 2 a CornealCutSimError (one line on
+    stderr), 1 an unexpected exception (its traceback on stderr) or a failed demo check."""
+    try:
+        args = build_parser().parse_args(argv)
+        return args.func(args)
+    except CornealCutSimError as exc:
+        print(f"error: {_one_line(exc)}", file=sys.stderr)
+        return 2
+    except Exception:  # noqa: BLE001 - a bug: keep its traceback
+        traceback.print_exc()
+        return 1
 
 
 if __name__ == "__main__":

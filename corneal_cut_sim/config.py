@@ -6,6 +6,7 @@ from pathlib import Path
 
 import yaml
 
+from corneal_cut_sim.errors import ConfigError
 from corneal_cut_sim.fe.errors import FEInputError
 from corneal_cut_sim.fe.material import CorneaMaterial
 
@@ -53,10 +54,17 @@ def _checked_values(cls, data, where):
 
 
 def _read_yaml(path, what):
+    """The YAML mapping in path ({} for an empty file); ConfigError if it holds no mapping."""
     try:
-        return yaml.safe_load(Path(path).read_text()) or {}
+        data = yaml.safe_load(Path(path).read_text())
     except (OSError, yaml.YAMLError) as exc:
         raise FEInputError(f"cannot read {what} {path}: {exc}") from exc
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{what} {path} must be a mapping of key: value, "
+                          f"got a {type(data).__name__}")
+    return data
 
 
 def load_insertion_config(path=None, **overrides):
@@ -82,7 +90,11 @@ def load_insertion_config(path=None, **overrides):
     if not material_data.get("cutting_stress_pa") and "cutting_stress_pa" in fitted:
         material_data["cutting_stress_pa"] = fitted["cutting_stress_pa"]
     if "material" in data:
-        material_data.update(data.pop("material") or {})
+        sub = data.pop("material") or {}
+        if not isinstance(sub, dict):
+            raise ConfigError(f"scenario config {path}: material must be a mapping of key: "
+                              f"value, got {sub!r}")
+        material_data.update(sub)
     for key, cls in nested.items():
         sub = material_data if key == "material" else data.pop(key, None)
         if sub is not None:

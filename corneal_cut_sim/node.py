@@ -41,7 +41,9 @@ from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
 from corneal_cut_sim import markers
+from corneal_cut_sim.errors import CornealCutSimError
 from corneal_cut_sim.fe.errors import FEInputError, InstabilityError
+from corneal_cut_sim.fe.kernels import CK_STEPS
 from corneal_cut_sim.node_checks import (REASONS, LatencyWindow, PoseGate, PoseRejected,
                                          PoseSample, stamp_to_ns, wrench_about)
 from corneal_cut_sim.units import mm_s_to_m_s, mmhg_to_pa
@@ -215,6 +217,8 @@ class CuttingNode(Node):
         self.received = self.accepted = 0
         self._log_state = {}                     # reason -> (last log wall time, suppressed)
         self._latency = LatencyWindow()
+        self._latency_shown = (math.nan, math.nan, math.nan)  # p50, p99, max of the last window
+        self._step_s = math.nan                  # mean explicit step of the last advance (s)
         self._window = [0.0, 0.0]                # model s advanced, wall s stepping (window)
         self._total = [0.0, 0.0]
         self._version = 0                        # bumps on every state change
@@ -396,9 +400,12 @@ class CuttingNode(Node):
                 s.place_blade(acc.tip, acc.rotation)
                 w = s.wrench()
             else:
-                t_model = s.time
+                t_model, steps0 = s.time, s.solver.clock[CK_STEPS]
                 w = s.advance_to_pose(acc.t_s, acc.tip, acc.rotation)
                 wall = time.perf_counter() - wall0
+                steps = s.solver.clock[CK_STEPS] - steps0
+                if steps > 0:  # not the last, partial step clipped to the pose's time
+                    self._step_s = (s.time - t_model) / steps
                 with self._stats_lock:
                     for acc_ in (self._window, self._total):
                         acc_[0] += acc.t_s - t_model
@@ -435,7 +442,7 @@ class CuttingNode(Node):
     def _read_model_stats(self):
         s = self.session
         e = s.energies()
-        return {"model_time_s": s.time, "solver_step_s": s.solver.dt,
+        return {"model_time_s": s.time, "solver_step_s": self._step_s,
                 "kinetic_energy_j": e["kinetic"], "internal_energy_j": e["internal"],
                 "deleted_elements": s.deleted_elements}
 
@@ -523,7 +530,10 @@ class CuttingNode(Node):
         """The counters and model figures as an ordered dict name -> value (also on /diagnostics)."""
         foreign = self._count_foreign_publishers()
         with self._stats_lock:
-            n_lat, p50, p99, pmax = self._latency.take()
+            n_lat, *latency = self._latency.take()
+            if n_lat:  # a window without wrenches (the last message) keeps the last figures
+                self._latency_shown = tuple(latency)
+            p50, p99, pmax = self._latency_shown
             win, tot = self._window, self._total
             rtf = win[0] / win[1] if win[1] > 0 else math.nan
             rtf_total = tot[0] / tot[1] if tot[1] > 0 else math.nan
@@ -592,7 +602,7 @@ def main(args=None):
     try:
         try:
             node = CuttingNode()
-        except (FEInputError, InstabilityError, InvalidParameterValueException,
+        except (CornealCutSimError, InvalidParameterValueException,
                 InvalidParameterTypeException) as exc:
             print(f"cutting_node: error: {exc}", file=sys.stderr)
             return 2

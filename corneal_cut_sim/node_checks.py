@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from corneal_cut_sim.errors import InputError
 from corneal_cut_sim.fe.errors import FEInputError
 from corneal_cut_sim.scenario.keratome import quaternion_to_matrix
 
@@ -29,7 +30,7 @@ REASONS = (
 )
 
 
-class PoseRejected(Exception):
+class PoseRejected(InputError):
     """A pose refused by the gate: ``reason`` is one of :data:`REASONS`, str() says why."""
 
     def __init__(self, reason, message):

@@ -7,6 +7,7 @@ from pathlib import Path
 import yaml
 
 from corneal_cut_sim.config import config_dir
+from corneal_cut_sim.errors import ConfigError
 from corneal_cut_sim.units import PA_PER_MMHG, mm_s_to_m_s, mmhg_to_pa
 
 #: conditions closer than this to a stated one count as that one
@@ -14,7 +15,7 @@ VELOCITY_TOL_M_S = 0.02e-3
 IOP_TOL_PA = 0.1 * PA_PER_MMHG
 
 
-class PaperTargetsError(ValueError):
+class PaperTargetsError(ConfigError):
     """config/paper_targets.yaml is missing or malformed."""
 
 

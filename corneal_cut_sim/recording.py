@@ -43,6 +43,7 @@ import tempfile
 import numpy as np
 
 from corneal_cut_sim import colour_scale
+from corneal_cut_sim.errors import CornealCutSimError
 from corneal_cut_sim.units import condition_label, pa_to_mmhg
 
 log = logging.getLogger(__name__)
@@ -60,8 +61,9 @@ ENTITIES = ("eye/surface", "eye/cut", "eye/blade", "eye/iop", "legend/stress_sca
             "cut/deleted_elements")
 
 
-class RecordingError(RuntimeError):
-    """A rerun recording cannot be made (rerun missing, bad argument)."""
+class RecordingError(CornealCutSimError, RuntimeError):
+    """A rerun recording cannot be made or was not written (rerun missing, bad argument, a
+    write failure reported when the recording is finished)."""
 
 
 class RerunUnavailable(RecordingError):
@@ -526,16 +528,41 @@ def read_rrd(path):
     return out
 
 
-# -- command-line edge (simulate, replay, later commands) ------------------------------------
-def add_cli_args(parser):
-    """Add --rerun FILE.rrd, --spawn and --rerun-mesh-hz to an argparse (sub)parser."""
-    parser.add_argument("--rerun", metavar="FILE.rrd", default=None,
-                        help="write a rerun recording of the run (needs rerun-sdk >= 0.41)")
+# -- command-line edge (simulate, replay, validate, calibrate) --------------------------------
+def add_cli_args(parser, per_run=False):
+    """Add --rerun, --spawn and --rerun-mesh-hz to an argparse (sub)parser. per_run: the
+    command makes one recording per model run (validate, calibrate), so --rerun takes a folder
+    or a FILE.rrd prefix (see :class:`RunRecordings`)."""
+    if per_run:
+        parser.add_argument("--rerun", metavar="FOLDER|FILE.rrd", default=None,
+                            help="write one rerun recording per run: FOLDER/<run>.rrd, or "
+                                 "FILE_<run>.rrd beside FILE.rrd (needs rerun-sdk >= 0.41)")
+    else:
+        parser.add_argument("--rerun", metavar="FILE.rrd", default=None,
+                            help="write a rerun recording of the run (needs rerun-sdk >= 0.41)")
     parser.add_argument("--spawn", action="store_true",
                         help="also stream the recording to a rerun viewer started now")
     parser.add_argument("--rerun-mesh-hz", type=float, default=DEFAULT_MESH_RATE_HZ,
-                        help="mesh frames per simulated second in the recording "
-                             f"(default {DEFAULT_MESH_RATE_HZ:g}; scalars are logged every sample)")
+                        help="mesh frames per simulated second in the recording; scalars are "
+                             "logged every sample")
+
+
+def claim_cli_output(args, per_run=False):
+    """Check the output of --rerun before any work (see :mod:`corneal_cut_sim.outputs`): a
+    FILE.rrd that must not exist; per_run: a folder holding no .rrd file, or no FILE_*.rrd
+    beside FILE.rrd. Nothing to check without --rerun."""
+    from corneal_cut_sim import outputs
+    target = getattr(args, "rerun", None)
+    if not target:
+        return
+    if not per_run:
+        outputs.claim_file(target, "--rerun")
+    elif os.fspath(target).endswith(".rrd"):
+        stem = os.path.basename(os.fspath(target))[:-len(".rrd")]
+        outputs.claim_folder(os.path.dirname(os.path.abspath(target)), "--rerun",
+                             patterns=(f"{stem}_*.rrd",))
+    else:
+        outputs.claim_folder(target, "--rerun", patterns=("*.rrd",))
 
 
 def recorder_from_args(args, title="", iop_pa=None, stream=None):
@@ -551,20 +578,24 @@ def recorder_from_args(args, title="", iop_pa=None, stream=None):
     return rec
 
 
-def finish_recording(rec, stream=None):
-    """Close rec (None: nothing to do); print what was written or the error. Returns the exit
-    status: 0, or 2 if the recording failed (the run's other outputs are written by then)."""
-    if rec is None:
-        return 0
-    error = rec.close()
-    if error:
-        print(f"error: {error}", file=stream or sys.stderr)
-        return 2
+def _wrote(rec):
     if rec.path is not None:
         size = os.path.getsize(rec.path) / 1e6
         print(f"wrote {rec.path}: {rec.samples} samples, {rec.mesh_frames} mesh frames, "
               f"{size:.2f} MB")
-    return 0
+
+
+def finish_recording(rec):
+    """Close rec (None: nothing to do; idempotent, so a caller may already have closed it in a
+    ``finally`` that keeps a failed run's recording) and print what was written. Raises
+    RecordingError if the recording failed: call it after the run's other outputs are written,
+    which the failure then leaves in place."""
+    if rec is None:
+        return
+    error = rec.close()
+    if error:
+        raise RecordingError(error)
+    _wrote(rec)
 
 
 class RunRecordings:
@@ -573,9 +604,9 @@ class RunRecordings:
     beside it), each with its own recording id, so ``rerun <folder>/*.rrd`` opens them side by
     side under the same blueprint (target None and spawn: the viewer only). :meth:`factory`
     gives ``Insertion.run`` its ``on_sample`` hook for a run (closing the previous run's
-    recording first); :meth:`finish` closes the last and reports like
-    :func:`finish_recording`. Raises RecordingError (rerun missing, bad rate)
-    when made, before any run."""
+    recording first); :meth:`close` closes the last one (in a ``finally``: a failed run keeps
+    what was recorded) and :meth:`finish` closes it and raises RecordingError if any recording
+    failed. Raises RecordingError (rerun missing, bad rate) when made, before any run."""
 
     def __init__(self, target, spawn=False, mesh_rate_hz=DEFAULT_MESH_RATE_HZ, stream=None):
         import_rerun()
@@ -587,7 +618,8 @@ class RunRecordings:
         self.spawn, self.mesh_rate_hz = spawn, mesh_rate_hz
         self.stream = stream
         self.recorders = []
-        self.status = 0
+        self.errors = []       #: why each failed recording failed (str)
+        self._last_open = False
 
     def path_for(self, name):
         if self.target is None:  # spawn only
@@ -596,13 +628,21 @@ class RunRecordings:
             return self.target[:-len(".rrd")] + f"_{name}.rrd"
         return os.path.join(self.target, f"{name}.rrd")
 
-    def _close_last(self):
-        if self.recorders:
-            self.status = max(self.status, finish_recording(self.recorders[-1], self.stream))
+    def close(self):
+        """Close the last recording (idempotent); a failure is kept for :meth:`finish`."""
+        if not self._last_open:
+            return
+        self._last_open = False
+        rec = self.recorders[-1]
+        error = rec.close()
+        if error:
+            self.errors.append(error)
+        else:
+            _wrote(rec)
 
     def recorder(self, name, title="", iop_pa=None):
         """A new :class:`Recorder` for the run called name (after closing the previous one)."""
-        self._close_last()
+        self.close()
         path = self.path_for(name)
         if path is not None and not self.target.endswith(".rrd"):
             try:
@@ -614,6 +654,7 @@ class RunRecordings:
         for w in rec.warnings:
             print(f"warning: {w}", file=self.stream or sys.stderr)
         self.recorders.append(rec)
+        self._last_open = True
         return rec
 
     def factory(self, velocity_m_s, iop_pa):
@@ -622,6 +663,10 @@ class RunRecordings:
         return self.recorder(name, title=name, iop_pa=iop_pa).on_sample
 
     def finish(self):
-        """Close the last recording; 0, or 2 if any recording failed."""
-        self._close_last()
-        return self.status
+        """Close the last recording; raise RecordingError naming the first failure (and how
+        many more failed) if any recording failed."""
+        self.close()
+        if self.errors:
+            more = f" (and {len(self.errors) - 1} more recording(s) failed)" \
+                if len(self.errors) > 1 else ""
+            raise RecordingError(self.errors[0] + more)

@@ -72,15 +72,24 @@ def test_timestamps_increase(recorded):
         assert np.all(np.diff(rrd[ent]["sim_time_s"]) > 0), ent
 
 
-def test_unwritable_recording_keeps_the_csv_and_plot(tmp_path, capsys):
+def test_unwritable_recording_keeps_the_csv_and_plot(tmp_path, capsys, monkeypatch):
+    """The recording's file cannot be written (a full disk, stood in for): one error line and
+    exit 2 at the end, the CSV and the plot written before it are kept."""
+    from corneal_cut_sim import recording
+
+    def full_disk(path):
+        raise OSError(28, "No space left on device")
+    monkeypatch.setattr(recording, "_temp_path", full_disk)
     (tmp_path / "c.yaml").write_text(SHORTEST)
     out, png = tmp_path / "run.csv", tmp_path / "run.png"
     code = main(ARGS + ["--config", str(tmp_path / "c.yaml"), "--out", str(out), "--plot", str(png),
-                        "--rerun", str(tmp_path / "missing" / "run.rrd")])
+                        "--rerun", str(tmp_path / "rec" / "run.rrd")])
     assert code == 2
-    assert "cannot write the rerun recording" in capsys.readouterr().err
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith("error: cannot write the rerun recording")
     assert out.read_text().startswith(CSV_HEADER) and png.stat().st_size > 10_000
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.yaml", "run.csv", "run.png"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.yaml", "rec", "run.csv", "run.png"]
+    assert not list((tmp_path / "rec").iterdir())
 
 
 def test_without_rerun_simulate_still_works(tmp_path, no_rerun):

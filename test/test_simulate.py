@@ -34,13 +34,22 @@ def test_plot_written_and_not_trivial(tiny_runs):
     assert len(np.unique(img[..., :3].reshape(-1, 3), axis=0)) > 10  # more than one colour
 
 
-def test_unwritable_plot_keeps_the_csv(tmp_path, capsys):
+def test_unwritable_plot_keeps_the_csv(tmp_path, capsys, monkeypatch):
+    """Writing the plot fails after the run (a full disk, stood in for): one error line, exit 2,
+    the CSV written before it is kept."""
+    from corneal_cut_sim import figures
+
+    def full_disk(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+    monkeypatch.setattr(figures, "plot_run", full_disk)
     cfg = tmp_path / "tiny.yaml"
     cfg.write_text(TINY.replace("0.4e-3", "0.1e-3"))
     out = tmp_path / "run.csv"
     code = main(["simulate", "--velocity-mm-s", "2", "--iop-mmhg", "15", "--config", str(cfg),
-                 "--out", str(out), "--plot", str(tmp_path / "missing" / "run.png")])
-    assert code == 2 and "cannot write the plot" in capsys.readouterr().err
+                 "--out", str(out), "--plot", str(tmp_path / "plots" / "run.png")])
+    err = capsys.readouterr().err.splitlines()
+    assert code == 2 and err == [f"error: cannot write {tmp_path / 'plots' / 'run.png'}: "
+                                 "No space left on device"]
     assert out.read_text().startswith(CSV_HEADER)
 
 
@@ -63,7 +72,7 @@ def test_deterministic_byte_identical(tiny_runs):
 @pytest.mark.parametrize("args,match", [
     (["--velocity-mm-s", "0", "--iop-mmhg", "15"], "velocity"),
     (["--velocity-mm-s", "2", "--iop-mmhg", "75"], "0-60 mmHg"),
-    (["--velocity-mm-s", "2", "--iop-mmhg", "15", "--mesh", "huge"], "unknown mesh preset"),
+    (["--velocity-mm-s", "2", "--iop-mmhg", "15", "--mesh", "huge"], "invalid choice: 'huge'"),
 ])
 def test_bad_cli_input(tmp_path, capsys, args, match):
     out = tmp_path / "x.csv"

@@ -151,7 +151,7 @@ def test_calibrate_records_one_rerun_file_per_run(monkeypatch, tmp_path):
     monkeypatch.setattr(calibration, "peak_residuals", fake)
     rec = RunRecordings(str(tmp_path / "cal"))
     out = calibration.calibrate(InsertionConfig(), max_evaluations=3, recordings=rec)
-    assert rec.finish() == 0
+    rec.finish()  # raises RecordingError if a recording failed
     names = sorted(p.name for p in (tmp_path / "cal").iterdir())
     assert len(names) == 2 * (len(out["evaluations"]) + len(out["peak_evaluations"]))
     assert sum(n.startswith("evalA") for n in names) == 2 * len(out["peak_evaluations"])

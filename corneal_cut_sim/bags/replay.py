@@ -21,6 +21,8 @@ what it answers.
   OUT_BAG through a temporary folder renamed into place. Bag timestamps are the simulated clock
   when the message arrived. If the node dies or stops answering, what was recorded is still
   written, with ``partial`` in the bag's custom_data and in the summary, and the replay fails.
+* Progress on a terminal (:mod:`corneal_cut_sim.progress`): a spinner while the node starts (it
+  builds the pressurised eye, minutes on a first run), then a bar of the poses.
 
 rclpy is imported here only (the rest of :mod:`corneal_cut_sim.bags` runs without ROS).
 """
@@ -34,6 +36,7 @@ import threading
 import time
 from pathlib import Path
 
+from corneal_cut_sim import outputs, progress
 from corneal_cut_sim.bags.errors import BagError, ReplayError
 from corneal_cut_sim.bags.reading import read_pose_bag
 from corneal_cut_sim.bags.summary import (DIAGNOSTICS_TOPIC, MARKERS_TOPIC, RECORDED_TYPES,
@@ -184,8 +187,12 @@ class _NodeProcess:
             return ""
 
     def describe_exit(self):
-        return (f"the node exited with code {self.proc.returncode}; its log {self.log_path} "
-                f"ends:\n{self.log_tail()}")
+        return f"the node exited with code {self.proc.returncode}; {self.log_note()}"
+
+    def log_note(self):
+        """One line: where the node's log is kept and its last line (the error, mostly)."""
+        tail = self.log_tail(1).strip()
+        return f"its log is {self.log_path}" + (f", ending: {tail}" if tail else "")
 
     def stop(self, keep_log=False):
         if self.alive():
@@ -239,6 +246,9 @@ class _InProcessNode:
     def describe_exit(self):
         return f"the in-process node stopped: {self.error!r}"
 
+    def log_note(self):
+        return "its log is on this process's stderr"
+
     def stop(self, keep_log=False):
         self.executor.shutdown(timeout_sec=5)
         self.thread.join(timeout=10)
@@ -252,9 +262,10 @@ def replay(bag_path, out_path, rate=1.0, fast=False, in_process=False, storage=N
            node_args=(), node_command=None, timeout_s=120.0, start_timeout_s=180.0,
            flush_s=1.1, pose_topic=POSE_TOPIC, log=None, bag_scenario=False):
     """Replay `bag_path` through the node and record its answer into `out_path`.
-    Returns a :class:`ReplayResult`. Raises BagError for a bag that cannot be read or an
-    output that cannot be written (before anything runs), ReplayError if the node does not
-    come up, dies, or answers nothing for timeout_s (after writing what was recorded)."""
+    Returns a :class:`ReplayResult`. Raises BagError for a bag that cannot be read and
+    OutputPathError for an output that cannot be written or exists (both before anything
+    runs), ReplayError if the node does not come up, dies, or answers nothing for timeout_s
+    (after writing what was recorded)."""
     log = log or (lambda text: print(text, file=sys.stderr))
     if not fast and not (math.isfinite(rate) and rate > 0):
         raise BagError(f"--rate must be positive, got {rate!r}")
@@ -268,12 +279,8 @@ def replay(bag_path, out_path, rate=1.0, fast=False, in_process=False, storage=N
             node_args = scenario_node_args(scenario) + list(node_args)
         except (KeyError, TypeError, ValueError) as exc:
             raise BagError(f"bag {bag.path}: its stored scenario lacks {exc}") from exc
-    out_path = Path(out_path)
+    out_path = outputs.claim_file(out_path, "--out")
     storage = storage or bag.storage
-    if out_path.exists():
-        raise BagError(f"{out_path} exists already; remove it or choose another --out")
-    if not out_path.parent.is_dir():
-        raise BagError(f"cannot write {out_path}: folder {out_path.parent} does not exist")
 
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
@@ -293,16 +300,23 @@ def replay(bag_path, out_path, rate=1.0, fast=False, in_process=False, storage=N
             node = _InProcessNode(context, node_args)
         else:
             node = _NodeProcess(node_command or default_node_command(node_args))
-        log(f"replay: waiting for the node ({'in process' if in_process else 'separate process'})")
-        _wait_for_node(rec, node, pose_topic, start_timeout_s)
+        where = "in process" if in_process else "separate process"
+        log(f"replay: waiting for the node ({where})")
+        with progress.stage(f"replay: waiting for the node ({where}; it builds the pressurised "
+                            "eye, longer on a first run)"):
+            _wait_for_node(rec, node, pose_topic, start_timeout_s)
         rec.publish_clock(int(bag.log_ns[0]))
         time.sleep(0.2)  # the node's clock subscription takes the first /clock
+        bar = progress.bar(len(bag), "replay: poses answered" if fast else "replay: poses sent",
+                           unit="pose")
         try:
             if fast:
-                _send_fast(rec, node, bag, result, timeout_s)
+                _send_fast(rec, node, bag, result, timeout_s, bar.update)
             else:
-                _send_real_time(rec, node, bag, result, rate)
-            _drain(rec, node, bag, timeout_s, flush_s)
+                _send_real_time(rec, node, bag, result, rate, bar.update)
+            bar.close()
+            with progress.stage("replay: waiting for the node's last answers"):
+                _drain(rec, node, bag, timeout_s, flush_s)
             if not fast:
                 with rec.cond:
                     arrivals = dict(rec.wrench_wall)
@@ -313,6 +327,8 @@ def replay(bag_path, out_path, rate=1.0, fast=False, in_process=False, storage=N
                 result.wall_s = last - result.t_start
         except ReplayError as exc:
             failure = exc
+        finally:
+            bar.close()
         finished = True
     finally:
         if node is not None:
@@ -335,7 +351,7 @@ def replay(bag_path, out_path, rate=1.0, fast=False, in_process=False, storage=N
     result.counts = _write_output(out_path, storage, messages, bag, result.partial)
     result.out_path = out_path
     if failure is not None:
-        raise ReplayError(f"{failure}\n(what was recorded is in {out_path})") from failure
+        raise ReplayError(f"{failure} (what was recorded is in {out_path})") from failure
     return result
 
 
@@ -356,8 +372,7 @@ def _wait_for_node(rec, node, pose_topic, timeout_s):
             return
         time.sleep(0.05)
     raise ReplayError(f"the node did not subscribe to {pose_topic} and publish {WRENCH_TOPIC} "
-                      f"within {timeout_s:g} s" + (f"; its log {node.log_path} ends:\n"
-                                                   f"{node.log_tail()}" if node.log_path else ""))
+                      f"within {timeout_s:g} s; {node.log_note()}")
 
 
 def _check_alive(node, rec, waited_from, timeout_s, what):
@@ -367,10 +382,11 @@ def _check_alive(node, rec, waited_from, timeout_s, what):
         raise ReplayError(f"the node answered nothing for {timeout_s:g} s while {what}")
 
 
-def _send_fast(rec, node, bag, result, timeout_s):
+def _send_fast(rec, node, bag, result, timeout_s, done=lambda: None):
     """Pose k once pose k-1 is answered. A pose without a wrench after `patience` (10 x the
     slowest answer so far, at least 1 s) may have been rejected (the node's sim-time diagnostics
-    only tell later): the next pose goes out then; the node's FIFO keeps the order."""
+    only tell later): the next pose goes out then; the node's FIFO keeps the order. done():
+    called once per pose answered or given up on (progress)."""
     t_start = time.monotonic()
     with rec.cond:
         rec.last_answer = t_start
@@ -392,11 +408,12 @@ def _send_fast(rec, node, bag, result, timeout_s):
             if stamp in rec.wrench_wall:
                 result.latency_s.append(rec.wrench_wall[stamp] - sent)
                 slowest = max(slowest, rec.wrench_wall[stamp] - sent)
+        done()
     result.wall_s = time.monotonic() - t_start
 
 
-def _send_real_time(rec, node, bag, result, rate):
-    """Pose k at wall time (t_k - t_0) / rate after the first."""
+def _send_real_time(rec, node, bag, result, rate, done=lambda: None):
+    """Pose k at wall time (t_k - t_0) / rate after the first; done() after each (progress)."""
     t0_ns = int(bag.log_ns[0])
     t_start = time.monotonic()
     result.sent_at = {}
@@ -413,6 +430,7 @@ def _send_real_time(rec, node, bag, result, rate):
         rec.publish_clock(int(bag.log_ns[k]))
         result.sent_at[int(bag.stamp_ns[k])] = time.monotonic()
         rec.publish_pose(bag.cdr[k])
+        done()
     result.t_start = t_start
 
 
@@ -484,15 +502,11 @@ def _iop_pa(args, bag):
 
 def _record(args, result):
     """--rerun / --spawn: the recording of the replay (after the bag and the CSV are written).
-    Returns 0, or 2 if it could not be made."""
+    Raises RecordingError if it could not be made."""
     from corneal_cut_sim.bags.to_rerun import read_measured, record_replay
-    from corneal_cut_sim.recording import RecordingError, finish_recording, recorder_from_args
-    try:
-        rec = recorder_from_args(args, title=f"replay of {args.bag}",
-                                 iop_pa=_iop_pa(args, result.bag))
-    except RecordingError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    from corneal_cut_sim.recording import finish_recording, recorder_from_args
+    rec = recorder_from_args(args, title=f"replay of {args.bag}",
+                             iop_pa=_iop_pa(args, result.bag))
     try:
         measured = read_measured(args.bag)
     except Exception as exc:  # noqa: BLE001 - the bag was read once already; report, go on
@@ -503,45 +517,39 @@ def _record(args, result):
         record_replay(rec, result, result.markers, measured)
     except Exception as exc:  # noqa: BLE001 - a bad marker message: the outputs are written
         rec.error = rec.error or f"cannot build the rerun recording: {type(exc).__name__}: {exc}"
-    return finish_recording(rec)
+    finish_recording(rec)
 
 
 def main(args):
-    """The `replay` subcommand (args from :mod:`corneal_cut_sim.bags.commands`)."""
+    """The `replay` subcommand (args from :mod:`corneal_cut_sim.bags.commands`). Raises
+    BagError, OutputPathError or RecordingError before the node starts, ReplayError if the node
+    fails (the output bag holds what was recorded), RecordingError last if the recording fails
+    (the bag and the CSV are written)."""
+    from corneal_cut_sim.recording import RecordingError, claim_cli_output, import_rerun
     from corneal_cut_sim.scenario.insertion import write_csv
     recording = bool(getattr(args, "rerun", None) or getattr(args, "spawn", False))
     if recording:  # rerun missing or a bad rate: say so before anything runs
-        from corneal_cut_sim.recording import RecordingError, import_rerun
-        try:
-            import_rerun()
-            if not args.rerun_mesh_hz > 0:
-                raise RecordingError(f"--rerun-mesh-hz must be positive, got {args.rerun_mesh_hz}")
-        except RecordingError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 2
+        import_rerun()
+        if not args.rerun_mesh_hz > 0:
+            raise RecordingError(f"--rerun-mesh-hz must be positive, got {args.rerun_mesh_hz}")
+    if args.csv:
+        outputs.claim_file(args.csv, "--csv")
+    claim_cli_output(args)
     try:
         result = replay(args.bag, args.out, rate=args.rate, fast=args.fast,
                         in_process=args.in_process, storage=args.storage,
                         node_args=args.node_arg, timeout_s=args.timeout_s,
                         bag_scenario=args.bag_scenario)
-    except BagError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
     except ReplayError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        if recording:
-            print("error: no rerun recording was written (the replay did not finish)",
-                  file=sys.stderr)
-        return 1
+        if not recording:
+            raise
+        raise ReplayError(f"{exc}; no rerun recording was written (the replay did not "
+                          "finish)") from exc
     print(result.summary())
-    status = 0
     if args.csv:
-        try:
+        with outputs.writing(args.csv):
             write_csv(args.csv, result.rows())
-            print(f"  wrote {args.csv}")
-        except OSError as exc:
-            print(f"error: cannot write the CSV {args.csv}: {exc}", file=sys.stderr)
-            status = 2
+        print(f"  wrote {args.csv}")
     if recording:  # last: a failed recording loses neither the bag nor the CSV
-        status = max(status, _record(args, result))
-    return status
+        _record(args, result)
+    return 0
