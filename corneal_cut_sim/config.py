@@ -6,7 +6,6 @@ from pathlib import Path
 
 import yaml
 
-from corneal_cut_sim.errors import ConfigError
 from corneal_cut_sim.fe.errors import FEInputError
 from corneal_cut_sim.fe.material import CorneaMaterial
 
@@ -54,17 +53,10 @@ def _checked_values(cls, data, where):
 
 
 def _read_yaml(path, what):
-    """The YAML mapping in path ({} for an empty file); ConfigError if it holds no mapping."""
     try:
-        data = yaml.safe_load(Path(path).read_text())
+        return yaml.safe_load(Path(path).read_text()) or {}
     except (OSError, yaml.YAMLError) as exc:
         raise FEInputError(f"cannot read {what} {path}: {exc}") from exc
-    if data is None:
-        return {}
-    if not isinstance(data, dict):
-        raise ConfigError(f"{what} {path} must be a mapping of key: value, "
-                          f"got a {type(data).__name__}")
-    return data
 
 
 def load_insertion_config(path=None, **overrides):
@@ -73,9 +65,11 @@ def load_insertion_config(path=None, **overrides):
     from corneal_cut_sim.scenario.eye_mesh import EyeGeometry
     from corneal_cut_sim.scenario.insertion import InsertionConfig
     from corneal_cut_sim.scenario.keratome import Keratome
-    data = dict(_read_yaml(path, "scenario config")) if path is not None else {}
+    data = _read_yaml(path, "scenario config") if path is not None else {}
     if not isinstance(data, dict):
-        raise FEInputError(f"scenario config {path} must be a mapping of key: value")
+        raise FEInputError(f"scenario config {path} must be a mapping of key: value, "
+                           f"got a {type(data).__name__}")
+    data = dict(data)
     nested = {"material": CorneaMaterial, "geometry": EyeGeometry, "keratome": Keratome}
     kwargs = {}
     from corneal_cut_sim.scenario.insertion import PROVISIONAL_FAILURE_STRESS_PA
@@ -92,8 +86,8 @@ def load_insertion_config(path=None, **overrides):
     if "material" in data:
         sub = data.pop("material") or {}
         if not isinstance(sub, dict):
-            raise ConfigError(f"scenario config {path}: material must be a mapping of key: "
-                              f"value, got {sub!r}")
+            raise FEInputError(f"scenario config {path}: material must be a mapping of key: "
+                               f"value, got {sub!r}")
         material_data.update(sub)
     for key, cls in nested.items():
         sub = material_data if key == "material" else data.pop(key, None)

@@ -73,11 +73,15 @@ def runs(tmp_path_factory):
         res = d / f"out_{key}"
         csv = d / f"replay_{key}.csv"
         # --rerun: a recording of 2a (separate process: built from what arrived over DDS); 2b's
-        # into a missing folder, which must lose neither the bag nor the CSV (exit code 2)
+        # into a missing folder (created) on a full disk (stood in for), which must lose neither
+        # the bag nor the CSV (exit code 2)
         rrd = {"2a": d / "replay_2a.rrd", "2b": d / "missing" / "replay_2b.rrd"}.get(key)
         rerun_args = ["--rerun", str(rrd)] if rrd is not None and _has_rerun() else []
         buf = io.StringIO()
-        with contextlib.redirect_stdout(buf):
+        with contextlib.redirect_stdout(buf), pytest.MonkeyPatch.context() as mp:
+            if key == "2b":
+                from corneal_cut_sim import recording
+                mp.setattr(recording, "_temp_path", _full_disk)
             code = main(["replay", str(bag), "--out", str(res), "--fast", "--csv", str(csv),
                          *physics, *extra, *rerun_args])
         print(buf.getvalue())
@@ -87,6 +91,10 @@ def runs(tmp_path_factory):
         out[f"summary{key}"] = buf.getvalue()
         out[key] = (res, csv)
     return out
+
+
+def _full_disk(path):
+    raise OSError(28, "No space left on device")
 
 
 def _has_rerun():
