@@ -48,11 +48,13 @@ def cmd_bench(args):
         print(json.dumps({"node": r}, indent=2) if args.json else bench.format_node(r))
         return 0
     if args.scenario:  # real-time factor of the simulate insertion instead of the element table
-        r = bench.scenario_rtf(mesh=args.mesh)
+        with progress.stage(f"bench: the simulate insertion, half and whole eye ({args.mesh})"):
+            r = bench.scenario_rtf(mesh=args.mesh)
         print(json.dumps({"scenario": r}, indent=2) if args.json else bench.format_scenario(r))
         return 0
     if args.rerun:  # the recording's size and overhead instead of the element table
-        r = bench.recording_cost(mesh_rate_hz=args.rerun_mesh_hz)
+        with progress.stage("bench: a short run with and without its rerun recording"):
+            r = bench.recording_cost(mesh_rate_hz=args.rerun_mesh_hz)
         print(json.dumps({"recording": r}, indent=2) if args.json else bench.format_recording(r))
         return 0
     sizes, threads = tuple(args.sizes), tuple(args.threads)
@@ -197,7 +199,7 @@ def _run_recordings(args):
 
 def cmd_calibrate(args):
     import os
-    from corneal_cut_sim import outputs
+    from corneal_cut_sim import outputs, progress
     from corneal_cut_sim.calibration import CALIBRATION_FILE, calibrate, write_calibration
     from corneal_cut_sim.config import config_dir
     from corneal_cut_sim.recording import claim_cli_output
@@ -209,8 +211,9 @@ def cmd_calibrate(args):
         out = outputs.claim_file(os.path.join(config_dir(), CALIBRATION_FILE), replace=True)
     claim_cli_output(args, per_run=True)
     try:
-        result = calibrate(cfg, max_evaluations=args.max_evaluations,
-                           log=lambda m: print(m, flush=True), recordings=recordings)
+        with progress.stage("calibrate: A, then sigma_c (two insertions per evaluation)"):
+            result = calibrate(cfg, max_evaluations=args.max_evaluations, log=progress.write,
+                               recordings=recordings)
         with outputs.writing(out):
             path = write_calibration(result, cfg.mesh, os.fspath(out))
     finally:
@@ -292,7 +295,8 @@ def build_parser():
                    help="for --node: each pose after the last wrench (throughput, not latency)")
     b.add_argument("--in-process", action="store_true", help="for --node: node in this process")
     b.set_defaults(func=cmd_bench)
-    sm = sub.add_parser("simulate", help="one keratome insertion into the pressurised cornea -> CSV",
+    sm = sub.add_parser("simulate",
+                        help="one keratome insertion into the pressurised cornea -> CSV",
                         description="One keratome insertion at constant speed into the "
                         "pressurised cornea: approach, insertion, hold. Writes the force "
                         "history as CSV (200 Hz samples), optionally a PNG and a rerun "
@@ -309,7 +313,8 @@ def build_parser():
     sm.set_defaults(func=cmd_simulate)
     from corneal_cut_sim.bags.commands import add_subcommands as add_bag_commands
     add_bag_commands(sub)  # make-bags, replay
-    va = sub.add_parser("validate", help="the paper's grid (1, 2 mm/s x 15-18 mmHg) against the paper",
+    va = sub.add_parser("validate",
+                        help="the paper's grid (1, 2 mm/s x 15-18 mmHg) against the paper",
                         description="Runs the insertion on a grid of blade speeds and IOPs, "
                         "extracts the PQRST features of each force curve and compares them "
                         "with the paper's values. Writes validation.md, validation.json, two "

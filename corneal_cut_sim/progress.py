@@ -1,4 +1,4 @@
-"""Progress on a terminal: tqdm on stderr, disabled when stderr is not a TTY (CI logs stay quiet)."""
+"""Progress on a terminal: tqdm on stderr, disabled when stderr is not a TTY (quiet CI logs)."""
 import contextlib
 import sys
 import threading
@@ -17,6 +17,13 @@ def bar(total, desc, unit="it", leave=False, **kwargs):
     from tqdm import tqdm
     return tqdm(total=total, desc=desc, unit=unit, leave=leave, disable=not enabled(),
                 dynamic_ncols=True, file=sys.stderr, **kwargs)
+
+
+def write(text):
+    """Print a line to stdout above any bar on screen (flushed, for logs)."""
+    from tqdm import tqdm
+    tqdm.write(text, file=sys.stdout)
+    sys.stdout.flush()
 
 
 @contextlib.contextmanager

@@ -213,7 +213,8 @@ def test_help_lists_every_mesh_preset_and_the_defaults(capsys):
     for name, text in texts.items():
         usage, description = text.split("\n\n")[:2]  # usage, then the description paragraph
         assert usage.startswith(f"usage: corneal-cut-sim {name}"), name
-        assert len(description) > 60 and not description.startswith(("options:", "positional")), name
+        assert len(description) > 60, name
+        assert not description.startswith(("options:", "positional")), name
     assert set(PRESETS) >= {"realtime", "refined", "paper"}
     for name in ("simulate", "validate", "calibrate", "bench"):
         flat = " ".join(texts[name].split())
@@ -245,3 +246,23 @@ def test_outputs_helper(tmp_path):
     with pytest.raises(OutputPathError, match=f"cannot write {f / 'x.csv'}: No space"):
         with outputs.writing(f / "x.csv"):
             raise OSError(28, "No space left on device")
+
+
+def test_calibrate_writes_a_new_out_and_its_log(tmp_path, capsys, monkeypatch):
+    """calibrate --out into a missing folder (stand-in fit: no FE run): the YAML is written and
+    the fit's log reaches stdout."""
+    import yaml
+    from corneal_cut_sim import calibration
+
+    def fit(cfg, max_evaluations, log, recordings):
+        log("A = 1.0000 MPa: residuals [0.0] N")
+        return {"failure_stress_pa": 1.5e6, "cutting_stress_pa": 2.5e5, "rms_peak_error_n": 0.01,
+                "rms_error_n": 0.02, "conditions": [(2e-3, 2000.0, 0.1)],
+                "peak_evaluations": [1], "evaluations": [1, 2]}
+    monkeypatch.setattr(calibration, "calibrate", fit)
+    out = tmp_path / "fits" / "cal.yaml"
+    assert cli.main(["calibrate", "--out", str(out)]) == 0
+    assert yaml.safe_load(out.read_text()) == {"failure_stress_pa": 1.5e6,
+                                               "cutting_stress_pa": 2.5e5}
+    text = capsys.readouterr().out
+    assert "A = 1.0000 MPa: residuals" in text and f"wrote {out}" in text
