@@ -90,8 +90,8 @@ def cmd_simulate(args):
              f"({args.mesh} mesh)")
     recorder = recorder_from_args(args, title=title)
     try:
-        with progress.stage(f"building the pressurised eye ({args.mesh} mesh; a first run "
-                            "also compiles the kernels)"):
+        with progress.stage(f"building the pressurised eye, {args.mesh} mesh (a first run "
+                            "compiles)"):
             from corneal_cut_sim.scenario.insertion import Insertion, write_csv
             run = Insertion(cfg)
         bar = progress.bar(sum(run.sample_counts()) + 1, "insertion", unit="sample")

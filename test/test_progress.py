@@ -61,5 +61,5 @@ def test_simulate_shows_the_model_build_then_the_samples(tmp_path, monkeypatch):
     assert cli.main(["simulate", "--velocity-mm-s", "2", "--iop-mmhg", "15", "--out",
                      str(tmp_path / "run.csv")]) == 0
     text = terminal.getvalue()
-    build = text.index("building the pressurised eye (realtime mesh")
+    build = text.index("building the pressurised eye, realtime mesh")
     assert text.index("insertion:   0%", build) > build and "0/3" in text

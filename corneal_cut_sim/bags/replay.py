@@ -302,8 +302,7 @@ def replay(bag_path, out_path, rate=1.0, fast=False, in_process=False, storage=N
             node = _NodeProcess(node_command or default_node_command(node_args))
         where = "in process" if in_process else "separate process"
         log(f"replay: waiting for the node ({where})")
-        with progress.stage(f"replay: waiting for the node ({where}; it builds the pressurised "
-                            "eye, longer on a first run)"):
+        with progress.stage("replay: the node builds the pressurised eye"):
             _wait_for_node(rec, node, pose_topic, start_timeout_s)
         rec.publish_clock(int(bag.log_ns[0]))
         time.sleep(0.2)  # the node's clock subscription takes the first /clock
