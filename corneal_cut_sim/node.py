@@ -43,8 +43,9 @@ from visualization_msgs.msg import MarkerArray
 
 from corneal_cut_sim import interface, markers
 from corneal_cut_sim.config import build_config, plain
-from corneal_cut_sim.errors import InputError
+from corneal_cut_sim.errors import CornealCutSimError, InputError
 from corneal_cut_sim.fe.errors import FEInputError, InstabilityError
+from corneal_cut_sim.fe.kernels import CK_STEPS
 from corneal_cut_sim.node_checks import (REASONS, LatencyWindow, PoseGate, PoseRejected,
                                          PoseSample, stamp_to_ns, wrench_about)
 
@@ -133,7 +134,7 @@ class CuttingNode(Node):
         for name, prm in interface.PARAMETERS.items():
             prm.resolve(self.p[name])  # InputError outside its bounds or choices
         if not self.p["marker_stress_min_pa"] < self.p["marker_stress_max_pa"]:
-            raise FEInputError("parameter marker_stress_min_pa must be below marker_stress_max_pa")
+            raise InputError("parameter marker_stress_min_pa must be below marker_stress_max_pa")
         self.frame_id = self.p["frame_id"]
         speed = interface.PARAMETERS["max_blade_speed_mm_s"]
         self.gate = PoseGate(self.frame_id, speed.to_si(self.p["max_blade_speed_mm_s"]),
@@ -166,6 +167,8 @@ class CuttingNode(Node):
         self.received = self.accepted = 0
         self._log_state = {}                     # reason -> (last log wall time, suppressed)
         self._latency = LatencyWindow()
+        self._latency_shown = (math.nan, math.nan, math.nan)  # p50, p99, max of the last window
+        self._step_s = math.nan                  # mean explicit step of the last advance (s)
         self._window = [0.0, 0.0]                # model s advanced, wall s stepping (window)
         self._total = [0.0, 0.0]
         self._version = 0                        # bumps on every state change
@@ -202,7 +205,7 @@ class CuttingNode(Node):
 
     # -- rerun (optional) -----------------------------------------------------------------
     def _make_recorder(self):
-        """A Recorder when rerun_path or rerun_spawn is set, else None; FEInputError (exit 2)
+        """A Recorder when rerun_path or rerun_spawn is set, else None; InputError (exit 2)
         if rerun-sdk is missing."""
         if not (self.p["rerun_path"] or self.p["rerun_spawn"]):
             return None
@@ -212,7 +215,7 @@ class CuttingNode(Node):
                            mesh_rate_hz=self.p["marker_rate_hz"] or DEFAULT_MESH_RATE_HZ,
                            title=f"{self.get_name()} (live)")
         except RecordingError as exc:
-            raise FEInputError(f"parameters rerun_path / rerun_spawn: {exc}") from exc
+            raise InputError(f"parameters rerun_path / rerun_spawn: {exc}") from exc
         for w in rec.warnings:
             self.get_logger().warning(w)
         if rec.error:
@@ -346,9 +349,12 @@ class CuttingNode(Node):
                 s.place_blade(acc.tip, acc.rotation)
                 w = s.wrench()
             else:
-                t_model = s.time
+                t_model, steps0 = s.time, s.solver.clock[CK_STEPS]
                 w = s.advance_to_pose(acc.t_s, acc.tip, acc.rotation)
                 wall = time.perf_counter() - wall0
+                steps = s.solver.clock[CK_STEPS] - steps0
+                if steps > 0:  # not the last, partial step clipped to the pose's time
+                    self._step_s = (s.time - t_model) / steps
                 with self._stats_lock:
                     for acc_ in (self._window, self._total):
                         acc_[0] += acc.t_s - t_model
@@ -385,7 +391,7 @@ class CuttingNode(Node):
     def _read_model_stats(self):
         s = self.session
         e = s.energies()
-        return {"model_time_s": s.time, "solver_step_s": s.solver.dt,
+        return {"model_time_s": s.time, "solver_step_s": self._step_s,
                 "kinetic_energy_j": e["kinetic"], "internal_energy_j": e["internal"],
                 "deleted_elements": s.deleted_elements}
 
@@ -473,7 +479,10 @@ class CuttingNode(Node):
         """The counters and model figures as an ordered dict name -> value (also on /diagnostics)."""
         foreign = self._count_foreign_publishers()
         with self._stats_lock:
-            n_lat, p50, p99, pmax = self._latency.take()
+            n_lat, *latency = self._latency.take()
+            if n_lat:  # a window without wrenches (the last message) keeps the last figures
+                self._latency_shown = tuple(latency)
+            p50, p99, pmax = self._latency_shown
             win, tot = self._window, self._total
             rtf = win[0] / win[1] if win[1] > 0 else math.nan
             rtf_total = tot[0] / tot[1] if tot[1] > 0 else math.nan
@@ -542,7 +551,7 @@ def main(args=None):
     try:
         try:
             node = CuttingNode()
-        except (InputError, FEInputError, InstabilityError, InvalidParameterValueException,
+        except (CornealCutSimError, InvalidParameterValueException,
                 InvalidParameterTypeException) as exc:
             print(f"cutting_node: error: {exc}", file=sys.stderr)
             return 2

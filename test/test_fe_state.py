@@ -21,7 +21,8 @@ def _cutting_block(elem_set="band"):
     loads = Loads(pressures=[("x1", 50.0)], load_amplitude=ramp(2e-4), fixed=[("z0", "xyz")],
                   contact_set="z1", contact_elem_set=elem_set, contact_points_per_edge=2,
                   bodies=[top], friction=0.2)
-    material = CorneaMaterial(failure_stress_pa=2e4, cutting_release_m=0.05e-3)
+    material = CorneaMaterial(failure_stress_pa=2e4, cutting_stress_pa=2e4,
+                              cutting_release_m=0.05e-3)
     model = build_model(mesh, material, loads, mass_scale_factor=100.0)
     return ExplicitSolver(model, damping=500.0)
 

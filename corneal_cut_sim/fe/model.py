@@ -223,7 +223,11 @@ def build_model(mesh, material, loads=None, rule="reduced", hourglass=0.05,
     # cohesive law of each point: rise and release over fixed lengths, peak force such that the
     # work per point is sigma_c s^3 (per unit volume: the same on every mesh)
     rise, release = material.cutting_rise_m, material.cutting_release_m
-    cpt_cap = 2.0 * material.edge_resistance_pa * spacing ** 3 / (rise + release)
+    sigma_c = material.edge_resistance_pa
+    if not math.isfinite(sigma_c):  # edges that never cut: the points are plain contact
+        plane_cuts = np.zeros_like(plane_cuts)
+        sigma_c = 0.0
+    cpt_cap = 2.0 * sigma_c * spacing ** 3 / (rise + release)
     d_peak = np.maximum(rise, cpt_cap / cpt_k)  # no points: empty (cpt_k is 0 then)
     cpt_law = np.ascontiguousarray(np.column_stack([d_peak, d_peak + release]))
     # a dof named twice keeps its last definition
