@@ -306,13 +306,13 @@ def test_rerun_recording_of_the_node(fresh, tmp_path):
 
 def test_rerun_missing_refuses_the_parameter(h, monkeypatch):
     from corneal_cut_sim import recording
-    from corneal_cut_sim.fe.errors import FEInputError
+    from corneal_cut_sim.errors import InputError
 
     def missing():
         raise recording.RerunUnavailable("rerun recording needs rerun-sdk >= 0.41")
     monkeypatch.setattr(recording, "import_rerun", missing)
     monkeypatch.setitem(h.node.p, "rerun_path", "x.rrd")
-    with pytest.raises(FEInputError, match="rerun_path.*rerun-sdk"):
+    with pytest.raises(InputError, match="rerun_path.*rerun-sdk"):
         h.node._make_recorder()
 
 

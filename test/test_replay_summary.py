@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from corneal_cut_sim.analysis.features import extract_pqrst
+from corneal_cut_sim.errors import OutputPathError
 from corneal_cut_sim.bags import replay
 from corneal_cut_sim.bags.summary import ReplayResult, Wrench
 
@@ -115,11 +116,12 @@ def test_replay_writes_the_force_curve(tmp_path):
     out = tmp_path / "out"
     out.mkdir()
     args = SimpleNamespace(out=str(out), bag="synthetic_bag", bag_scenario=True, node_arg=[])
-    assert replay._plot(args, res) == 0
+    replay._plot(args, res)
     png = out / replay.FORCE_CURVE_PNG
     import matplotlib.image as mpimg
     img = mpimg.imread(png)
     assert png.stat().st_size > 20_000 and img.shape[1] > 600
     assert len(np.unique(img[..., :3].reshape(-1, 3), axis=0)) > 10
     missing = SimpleNamespace(out=str(tmp_path / "gone"), bag="b", bag_scenario=True, node_arg=[])
-    assert replay._plot(missing, res) == 2  # reported, not raised: the bag is written already
+    with pytest.raises(OutputPathError, match="gone"):  # one error line; the bag is kept
+        replay._plot(missing, res)

@@ -10,7 +10,18 @@ from corneal_cut_sim.units import mm_s_to_m_s, mmhg_to_pa
 
 
 class Captured(Exception):
-    """Raised by the stand-ins below once they have the config."""
+    """Raised by the stand-ins below once they have the config (the CLI reports it as a bug,
+    exit 1; a direct call raises it)."""
+
+
+def _captured(run, got):
+    """Run an entry point up to its model build; the InsertionConfig it built."""
+    try:
+        run()
+    except Captured:
+        pass
+    assert got, "the entry point built no model"
+    return got.pop()
 
 
 @pytest.fixture
@@ -63,9 +74,7 @@ def test_every_entry_point_builds_the_same_model(capture, tmp_path):
     }
     cfgs = {}
     for name, run in runs.items():
-        with pytest.raises(Captured):
-            run()
-        cfgs[name] = capture.pop()
+        cfgs[name] = _captured(run, capture)
     fitted = calibrated_strengths()
     ref = cfgs["simulate"]
     assert ref.material.failure_stress_pa == fitted["failure_stress_pa"]
@@ -93,10 +102,9 @@ def test_a_scenario_file_reaches_bench_and_simulate_alike(capture, tmp_path):
     from corneal_cut_sim.config import load_insertion_config
     scen = tmp_path / "s.yaml"
     scen.write_text("material:\n  a_pa: 2.5e+5\n  failure_stress_pa: 3.0e+5\n")
-    with pytest.raises(Captured):
-        main(["simulate", "--velocity-mm-s", "2", "--iop-mmhg", "15", "--config", str(scen),
-              "--out", str(tmp_path / "x.csv")])
-    sim = capture.pop()
+    sim = _captured(lambda: main(["simulate", "--velocity-mm-s", "2", "--iop-mmhg", "15",
+                                  "--config", str(scen), "--out", str(tmp_path / "x.csv")]),
+                    capture)
     assert sim.material.a_pa == 2.5e5 and sim.material.failure_stress_pa == 3.0e5
     assert sim.material.cutting_stress_pa == calibrated_strengths()["cutting_stress_pa"]
     cfg = bench.scenario_config("realtime", True, 0.6e-3)
