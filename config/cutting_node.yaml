@@ -14,10 +14,11 @@
     material.density_kg_m3: -1.0            # tissue density (kg/m^3)
     material.equivalent_strain: ""          # Eq. 3 equivalent strain: paper (as printed) or von_mises
     material.failure_stress_pa: -1.0        # Eq. 4 failure stress A, the puncture (Pa)
-    material.cutting_stress_pa: -1.0        # edge resistance sigma_c: work of the blade-edge cut per unit volume (J/m^3)
-    material.cutting_rise_m: -1.0           # rise of the edge traction to its peak (m)
-    material.cutting_release_m: -1.0        # release of the edge traction after its peak (m)
-    material.puncture_length_m: -1.0        # radius of the nonlocal stress average the puncture (A) is checked on (m)
+    material.cutting_toughness_j_m2: -1.0   # cutting toughness G_c: work of the blade's edges per unit area of cut surface (J/m^2)
+    material.cut_spacing_m: -1.0            # spacing of the cut points on the blade's mid-plane (m)
+    material.cut_rise_m: -1.0               # rise of a cut point's edge traction to its peak (m)
+    material.cut_release_m: -1.0            # release of a cut point's edge traction after its peak (m)
+    material.puncture_layer_m: -1.0         # thickness of the posterior layer cut only after its puncture at A; 0 = none (m)
     material.fracture_energy_j_m2: -1.0     # crack-band fracture energy; 0 = instant Eq. 4 deletion (J/m^2)
     geometry.radius_m: -1.0                 # radius of curvature of the corneal dome (m)
     geometry.diameter_m: -1.0               # corneal diameter (limbus) (m)
@@ -29,7 +30,6 @@
     keratome.bevel_deg: -1.0                # half-angle of the edges' bevel; 0 = flat blade (deg)
     mass_scale_factor: -1.0                 # mass scaling of the explicit model
     damping_1_s: -1.0                       # mass-proportional damping (1/s)
-    contact_points: -1                      # embedded contact points per element edge in the incision band
     friction: -1.0                          # Coulomb friction coefficient blade-tissue
     frame_id: eye                           # frame of the input poses and of every output (wrench, markers)
     wrench_reference: frame_origin          # point the published moment is taken about: frame_origin (REP-103) or blade_tip

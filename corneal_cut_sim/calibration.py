@@ -1,11 +1,11 @@
 """`calibrate`: fit the two strengths on the paper's 2 mm/s values.
 
-The paper validated its FE at 2 mm/s. The model has two strengths: A (Eq. 4 on the nonlocal
-element stress) decides when the tissue is first punctured, and sigma_c (Eq. 4 on the traction
-at the blade's edges) sets the cutting force after it. The paper states the cutting force and
+The paper validated its FE at 2 mm/s. The model has two strengths: A (Eq. 4 on the posterior
+layer's stress) decides when the cornea is punctured, and the cutting toughness G_c (work per
+unit cut area) sets the cutting force. The paper states the cutting force and
 the drop P->Q at 2 mm/s, not the peak itself; with Q at the plateau's level they imply the
 peak P = F_cut / (1 - drop). Stage 1 finds the A whose mean peak residual at 15 and 18 mmHg is
-zero (short runs through the puncture), stage 2 the sigma_c whose mean cutting-force residual
+zero (short runs through the puncture), stage 2 the G_c whose mean cutting-force residual
 is zero (runs that stop 0.3 mm past full width); both by a secant on the log (scipy). The
 result goes to config/calibration.yaml with its provenance; the scenario reads it back as one
 layer of its config (:func:`corneal_cut_sim.config.calibrated_strengths`).
@@ -60,11 +60,11 @@ def _residuals(base_cfg, material, travel_m, conditions, feature, progress=None,
     return np.array(sim) - np.array([f for _, _, f in conditions])
 
 
-def plateau_residuals(base_cfg, cutting_stress_pa, conditions, progress=None,
+def plateau_residuals(base_cfg, cutting_toughness_j_m2, conditions, progress=None,
                       on_sample_factory=None):
-    """Simulated minus paper cutting force (N) per condition for one edge resistance sigma_c
-    (J/m^3)."""
-    mat = replace(base_cfg.material, cutting_stress_pa=float(cutting_stress_pa))
+    """Simulated minus paper cutting force (N) per condition for one cutting toughness G_c
+    (J/m^2)."""
+    mat = replace(base_cfg.material, cutting_toughness_j_m2=float(cutting_toughness_j_m2))
     # the cutting force ends at full width: the run need not go further (it is causal)
     travel = load_paper_targets()["r_insertion_m"] + FIT_MARGIN_M
     return _residuals(base_cfg, mat, travel, conditions, "cutting_force_n", progress,
@@ -105,7 +105,7 @@ def _secant_fit(residuals, x_start, conditions, name, max_evaluations, xtol, log
         res = residuals(a, len(history))
         history.append((a, res.tolist()))
         if log:
-            log(f"{name} = {a / 1e6:.4f} MPa: residuals {np.round(res, 4).tolist()} N")
+            log(f"{name} = {a:.5g}: residuals {np.round(res, 4).tolist()} N")
         if not np.all(np.isfinite(res)):
             raise CalibrationError(f"feature not found at {name} = {a:.4g} Pa: cannot calibrate")
         cache[log_a] = float(np.mean(res))
@@ -123,10 +123,10 @@ def _secant_fit(residuals, x_start, conditions, name, max_evaluations, xtol, log
 
 def calibrate(base_cfg, max_evaluations=6, xtol=0.01, progress=None, log=None,
               recordings=None):
-    """Fit A on the implied peaks (stage 1), then sigma_c on the cutting forces (stage 2),
+    """Fit A on the implied peaks (stage 1), then G_c on the cutting forces (stage 2),
     each by :func:`_secant_fit` from the config's values, at most max_evaluations each.
-    Returns {'failure_stress_pa', 'cutting_stress_pa', 'rms_error_n' (cutting force),
-    'rms_peak_error_n', 'evaluations': [(sigma_c, residuals)], 'peak_evaluations': [(A,
+    Returns {'failure_stress_pa', 'cutting_toughness_j_m2', 'rms_error_n' (cutting force),
+    'rms_peak_error_n', 'evaluations': [(G_c, residuals)], 'peak_evaluations': [(A,
     residuals)], 'conditions', 'peak_conditions', 'converged'}.
     recordings: a recording.RunRecordings that gets one recording per run, named by stage and
     evaluation."""
@@ -140,8 +140,9 @@ def calibrate(base_cfg, max_evaluations=6, xtol=0.01, progress=None, log=None,
     s_fit, res_s, ok_s = _secant_fit(
         lambda a, k: plateau_residuals(cfg, a, conditions, progress,
                                        _eval_recordings(recordings, k)),
-        cfg.material.edge_resistance_pa, conditions, "sigma_c", max_evaluations, xtol, log, history)
-    return {"failure_stress_pa": float(a_fit), "cutting_stress_pa": s_fit,
+        cfg.material.cutting_toughness_j_m2, conditions, "G_c", max_evaluations, xtol, log,
+        history)
+    return {"failure_stress_pa": float(a_fit), "cutting_toughness_j_m2": s_fit,
             "rms_error_n": float(np.sqrt(np.mean(np.square(res_s)))),
             "rms_peak_error_n": float(np.sqrt(np.mean(np.square(res_a)))),
             "evaluations": history,
@@ -150,7 +151,7 @@ def calibrate(base_cfg, max_evaluations=6, xtol=0.01, progress=None, log=None,
 
 
 def write_calibration(result, mesh, path=None):
-    """config/calibration.yaml (or path): A and sigma_c with a provenance comment; atomic."""
+    """config/calibration.yaml (or path): A and G_c with a provenance comment; atomic."""
     path = path or os.path.join(config_dir(), CALIBRATION_FILE)
     stamp = datetime.date.today().isoformat()
     conds = ", ".join(f"{pa_to_mmhg(p):g}" for _, p, _ in result["conditions"])
@@ -158,7 +159,7 @@ def write_calibration(result, mesh, path=None):
             f"(2 mm/s; {conds} mmHg).\n"
             f"failure_stress_pa: {float(result['failure_stress_pa'])!r}  # A: on the peaks the "
             f"paper's cutting force and drop imply, rms {result['rms_peak_error_n']:.4f} N\n"
-            f"cutting_stress_pa: {float(result['cutting_stress_pa'])!r}  # sigma_c: on the "
+            f"cutting_toughness_j_m2: {float(result['cutting_toughness_j_m2'])!r}  # G_c: on the "
             f"paper's Q-R cutting forces, rms {result['rms_error_n']:.4f} N\n")
     tmp = f"{path}.tmp"
     with open(tmp, "w") as fh:

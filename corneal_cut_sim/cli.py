@@ -169,8 +169,8 @@ def cmd_validate(args):
             table, feats = V.compare(results, breach_times=breach)
             table += checks
             header = (f"Mesh `{cfg.mesh}`{' (half model)' if cfg.half else ''}, failure stress "
-                      f"A = {cfg.material.failure_stress_pa / 1e6:.4g} MPa, edge resistance "
-                      f"sigma_c = {cfg.material.edge_resistance_pa / 1e6:.4g} MPa, mass scaling "
+                      f"A = {cfg.material.failure_stress_pa / 1e6:.4g} MPa, cutting toughness "
+                      f"G_c = {cfg.material.cutting_toughness_j_m2:.4g} J/m^2, mass scaling "
                       f"{cfg.mass_scale_factor:g}, {len(results)} runs.")
             V.write_outputs(args.out, table, feats, header)
             for absc in ("insertion", "time"):
@@ -213,7 +213,7 @@ def cmd_calibrate(args):
         out = outputs.claim_file(os.path.join(config_dir(), CALIBRATION_FILE), replace=True)
     claim_cli_output(args, per_run=True)
     try:
-        with progress.stage("calibrate: A, then sigma_c (two insertions per evaluation)"):
+        with progress.stage("calibrate: A, then G_c (two insertions per evaluation)"):
             result = calibrate(cfg, max_evaluations=args.max_evaluations, log=progress.write,
                                recordings=recordings)
         with outputs.writing(out):
@@ -222,8 +222,8 @@ def cmd_calibrate(args):
         if recordings is not None:
             recordings.close()  # what was recorded up to a failure is kept
     print(f"A = {result['failure_stress_pa'] / 1e6:.4f} MPa (rms peak error "
-          f"{result['rms_peak_error_n']:.4f} N), sigma_c = {result['cutting_stress_pa'] / 1e6:.4f} "
-          f"MPa (rms cutting-force error {result['rms_error_n']:.4f} N); wrote {path}")
+          f"{result['rms_peak_error_n']:.4f} N), G_c = {result['cutting_toughness_j_m2']:.4g} "
+          f"J/m^2 (rms cutting-force error {result['rms_error_n']:.4f} N); wrote {path}")
     if recordings is not None:
         recordings.finish()  # last: a failed recording loses no other output
     return 0
@@ -333,9 +333,9 @@ def build_parser():
     add_rerun_args(va, per_run=True)
     va.set_defaults(func=cmd_validate)
     ca = sub.add_parser("calibrate",
-                        help="fit A and the edge resistance on the paper's 2 mm/s values",
+                        help="fit A and the cutting toughness on the paper's 2 mm/s values",
                         description="Fits the failure stress A on the peaks the paper's 2 mm/s "
-                        "cutting force and drop imply, then the edge resistance sigma_c on its "
+                        "cutting force and drop imply, then the cutting toughness G_c on its "
                         "cutting forces (two insertions per evaluation). Without --out it "
                         "replaces the bundled config/calibration.yaml, which simulate, validate "
                         "and the node read.")

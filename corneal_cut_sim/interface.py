@@ -153,14 +153,16 @@ PARAMETERS = {p.name: p for p in (
              "von_mises", "-", tuple(KAPPA)),
     _physics("material.failure_stress_pa", "Eq. 4 failure stress A, the puncture", "Pa",
              (1.0, 1e10)),
-    _physics("material.cutting_stress_pa", "edge resistance sigma_c: work of the blade-edge "
-             "cut per unit volume", "J/m^3", (0.0, 1e10)),
-    _physics("material.cutting_rise_m", "rise of the edge traction to its peak", "m",
+    _physics("material.cutting_toughness_j_m2", "cutting toughness G_c: work of the blade's "
+             "edges per unit area of cut surface", "J/m^2", (0.0, 1e6)),
+    _physics("material.cut_spacing_m", "spacing of the cut points on the blade's mid-plane",
+             "m", (1e-7, 1e-3)),
+    _physics("material.cut_rise_m", "rise of a cut point's edge traction to its peak", "m",
              (0.0, 0.01)),
-    _physics("material.cutting_release_m", "release of the edge traction after its peak", "m",
-             (1e-6, 0.01)),
-    _physics("material.puncture_length_m", "radius of the nonlocal stress average the "
-             "puncture (A) is checked on", "m", (0.0, 0.01)),
+    _physics("material.cut_release_m", "release of a cut point's edge traction after its "
+             "peak", "m", (1e-7, 0.01)),
+    _physics("material.puncture_layer_m", "thickness of the posterior layer cut only after "
+             "its puncture at A; 0 = none", "m", (0.0, 0.01)),
     _physics("material.fracture_energy_j_m2", "crack-band fracture energy; 0 = instant Eq. 4 "
              "deletion", "J/m^2", (0.0, 1e4)),
     _physics("geometry.radius_m", "radius of curvature of the corneal dome", "m", (1e-3, 0.1)),
@@ -175,8 +177,6 @@ PARAMETERS = {p.name: p for p in (
              (0.0, 89.9)),
     _physics("mass_scale_factor", "mass scaling of the explicit model", "-", (1.0, 1e8)),
     _physics("damping_1_s", "mass-proportional damping", "1/s", (0.0, 1e6)),
-    _physics("contact_points", "embedded contact points per element edge in the incision "
-             "band", "-", (1, 8)),
     _physics("friction", "Coulomb friction coefficient blade-tissue", "-", (0.0, 10.0)),
     # frames and conventions
     Parameter("frame_id", "eye", "frame of the input poses and of every output (wrench, "

@@ -23,15 +23,14 @@ iop_pa: 2333.14178
 mesh: refined
 mass_scale_factor: 2.0e+4
 damping_1_s: 250.0
-contact_points: 3
 friction: 0.05
 geometry: {radius_m: 12.0e-3, diameter_m: 22.0e-3, thickness_m: 0.7e-3}
 keratome: {full_width_m: 3.0e-3, full_width_at_m: 1.5e-3, thickness_m: 0.12e-3,
            length_m: 3.5e-3, bevel_deg: 20.0}
 material: {a_pa: 2.3e+5, b: 30.5, poisson: 0.48, density_kg_m3: 1050.0,
-           equivalent_strain: von_mises, failure_stress_pa: 2.5e+5, cutting_stress_pa: 3.0e+6,
-           cutting_rise_m: 0.5e-4, cutting_release_m: 0.9e-3, puncture_length_m: 2.5e-3,
-           fracture_energy_j_m2: 10.0}
+           equivalent_strain: von_mises, failure_stress_pa: 2.5e+5, cutting_toughness_j_m2: 170.0,
+           cut_spacing_m: 4.0e-5, cut_rise_m: 0.5e-4, cut_release_m: 0.9e-4,
+           puncture_layer_m: 2.5e-5, fracture_energy_j_m2: 10.0}
 """
 
 

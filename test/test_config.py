@@ -7,7 +7,7 @@ import pytest
 from corneal_cut_sim.config import (build_config, calibrated_strengths, load_insertion_config,
                                     load_material)
 from corneal_cut_sim.errors import ConfigError
-from corneal_cut_sim.scenario.insertion import PROVISIONAL_STRENGTH_PA, InsertionConfig
+from corneal_cut_sim.scenario.insertion import PROVISIONAL_TOUGHNESS_J_M2, InsertionConfig
 
 
 def _write(tmp_path, name, text):
@@ -19,9 +19,10 @@ def _write(tmp_path, name, text):
 def test_bundled_material_is_the_papers():
     m = load_material()
     assert m.a_pa == 0.22e6 and m.b == 32.88 and m.equivalent_strain == "paper"
-    # the strengths are left to the calibration: the material file alone never fails
-    assert m.poisson == 0.49 and math.isinf(m.failure_stress_pa)
-    assert math.isinf(m.cutting_stress_pa)
+    # the provisional strengths (until calibrate refits them) and the cut law's lengths
+    assert m.poisson == 0.49 and m.failure_stress_pa == 0.5e6
+    assert m.cutting_toughness_j_m2 == 150.0 and m.cut_spacing_m == 3.0e-5
+    assert m.cut_rise_m == 3.0e-5 and m.cut_release_m == 1.0e-4 and m.puncture_layer_m == 3.0e-5
 
 
 @pytest.mark.parametrize("text,match", [
@@ -48,7 +49,8 @@ def test_bad_material_file(tmp_path, text, match):
     ("travel_m: 4 mm\n", r"s\.yaml: travel_m must be a number"),
     ("half: 1\n", r"s\.yaml: half must be true or false"),
     ("mesh: 3\n", r"s\.yaml: mesh must be a string"),
-    ("contact_points: 2.5\n", r"s\.yaml: contact_points must be a whole number"),
+    ("half: 2.5\n", r"s\.yaml: half must be true or false"),
+    ("material:\n  cut_spacing_m: 0\n", r"s\.yaml: material: .*cut_spacing_m must be a length > 0"),
     ("material:\n  b: -2\n", r"scenario file .*s\.yaml: material: .*b must be positive"),
     ("geometry:\n  thickness_m: -1\n", r"s\.yaml: geometry: .*thickness_m")])
 def test_bad_scenario_file_names_the_file_and_the_key(tmp_path, text, match):
@@ -82,8 +84,8 @@ def test_layers_in_order(tmp_path):
     """Each layer over the one below; a null value or a None override is unset (the layer
     below stands)."""
     mat = _write(tmp_path, "m.yaml", "a_pa: 3.0e+5\nb: 20.0\npoisson: 0.45\n"
-                 "failure_stress_pa: 5.0e+5\ncutting_stress_pa: null\n")
-    cal = _write(tmp_path, "c.yaml", "failure_stress_pa: 2.0e+5\ncutting_stress_pa: 3.0e+6\n")
+                 "failure_stress_pa: 5.0e+5\ncutting_toughness_j_m2: null\n")
+    cal = _write(tmp_path, "c.yaml", "failure_stress_pa: 2.0e+5\ncutting_toughness_j_m2: 180.0\n")
     scen = _write(tmp_path, "s.yaml", "material:\n  b: 25.0\n  poisson: null\n"
                   "travel_m: 1.0e-3\nhold_s: null\n")
     cfg = build_config(scen, {"material.a_pa": 0.4e6, "material.b": None, "iop_pa": 2000.0},
@@ -93,7 +95,7 @@ def test_layers_in_order(tmp_path):
     assert m.b == 25.0                  # scenario over the material file (override unset)
     assert m.poisson == 0.45            # material file (scenario unset)
     assert m.failure_stress_pa == 2.0e5  # calibration over the material file
-    assert m.cutting_stress_pa == 3.0e6  # calibration (material file unset)
+    assert m.cutting_toughness_j_m2 == 180.0  # calibration (material file unset)
     assert m.density_kg_m3 == InsertionConfig().material.density_kg_m3  # library default
     assert cfg.travel_m == 1.0e-3 and cfg.hold_s == InsertionConfig().hold_s
     assert cfg.iop_pa == 2000.0
@@ -101,16 +103,18 @@ def test_layers_in_order(tmp_path):
     empty = tmp_path / "none.yaml"
     cfg = build_config(material_path=mat, calibration_path=empty)
     assert cfg.material.failure_stress_pa == 5.0e5
-    assert cfg.material.cutting_stress_pa == PROVISIONAL_STRENGTH_PA
+    assert cfg.material.cutting_toughness_j_m2 == PROVISIONAL_TOUGHNESS_J_M2
 
 
 def test_bundled_scenario_takes_the_calibrated_strengths():
     cfg = load_insertion_config()
     fitted = calibrated_strengths()
-    assert set(fitted) == {"failure_stress_pa", "cutting_stress_pa"}
-    assert cfg.material.failure_stress_pa == fitted["failure_stress_pa"]
-    assert cfg.material.cutting_stress_pa == fitted["cutting_stress_pa"]
-    assert cfg.material.a_pa == 0.22e6 and cfg.material.puncture_length_m == 3.0e-3
+    assert set(fitted) <= {"failure_stress_pa", "cutting_toughness_j_m2"}
+    strengths = {"failure_stress_pa": load_material().failure_stress_pa,
+                 "cutting_toughness_j_m2": load_material().cutting_toughness_j_m2, **fitted}
+    assert cfg.material.failure_stress_pa == strengths["failure_stress_pa"]
+    assert cfg.material.cutting_toughness_j_m2 == strengths["cutting_toughness_j_m2"]
+    assert cfg.material.a_pa == 0.22e6 and cfg.material.cut_spacing_m == 3.0e-5
     # a whole section as a dataclass override replaces the layers below for that section
     lib = InsertionConfig().material
     assert load_insertion_config(None, material=lib).material == lib

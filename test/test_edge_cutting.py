@@ -1,8 +1,13 @@
-"""Cutting at the blade's edges through material points embedded in the elements (Eq. 4 on the
-edge traction, cohesive release, progressive deletion)."""
+"""The cut as fracture: cut points on the blade's mid-plane, each taking the work G_c s^2 (a
+cohesive law per unit area), checked on one point and on a flat plate cut perpendicularly
+(the energy balance F = G_c t dw/dx of the Q-R plateau)."""
 import numpy as np
 import pytest
 
+from corneal_cut_sim.fe.cut_points import seed_cut_points
+from corneal_cut_sim.fe.errors import FEInputError
+from corneal_cut_sim.fe.kernels import (CK_BREACHED, EN_CUT, N_CK, N_EN, add_embedded_contact,
+                                        check_breach)
 from corneal_cut_sim.fe.material import CorneaMaterial
 from corneal_cut_sim.fe.mesh import box_mesh
 from corneal_cut_sim.fe.model import Loads, RigidBody, build_model
@@ -12,206 +17,285 @@ from corneal_cut_sim.scenario.keratome import Keratome
 # blade frame: insertion -z, width along x, blade normal -y (right-handed)
 ROT = np.column_stack([(0.0, 0.0, -1.0), (1.0, 0.0, 0.0), (0.0, -1.0, 0.0)])
 V = 2e-3  # m/s
+GC = 150.0  # J/m^2
+T = 0.5e-3  # plate thickness, m
+SAMPLE = 0.005  # s, the experiment's 200 Hz
+ABOVE = 0.02e-3  # the tip starts this far above the plate, m
+SLOT = 0.6e-3  # the plate is clamped where |y| >= SLOT
+K = Keratome()
 
 
-def _block(failure_stress=1e6, points=3, t_end=0.3, every=0.005, release=0.13e-3, rise=0.0):
+def _plate(h, spacing=3e-5, gc=GC, layer=0.0, fail=np.inf):
+    """A plate of thickness T (5 mm along the blade's width x, about 3 mm along its normal y),
+    elements of size h, the blade plane y = 0 through element middles, clamped where
+    |y| >= SLOT; the blade above it, points seeded. Returns (solver, tip0)."""
+    nx, ny, nz = int(round(5e-3 / h)), 2 * int(round(1.5e-3 / h)) + 1, max(2, int(round(T / h)))
+    mesh = box_mesh(nx, ny, nz, (5e-3, ny * h, T), origin=(-2.5e-3, -0.5 * ny * h, -T))
+    mesh.elem_sets = {"all": np.arange(mesh.n_elems)}
+    mesh.node_sets["none"] = np.zeros(0, np.int64)
+    mesh.node_sets["clamp"] = np.flatnonzero(np.abs(mesh.nodes[:, 1]) >= SLOT - 1e-9)
+    tip0 = np.array([0.0, 0.0, ABOVE])
+    pts, nrm = K.world_planes(tip0, ROT)
+    loads = Loads(fixed=[("clamp", "xyz")], contact_set="none", cut_elem_set="all",
+                  cut_layer_set="z0" if layer > 0 else None,
+                  bodies=[RigidBody(list(zip(pts, nrm)), (0.0, 0.0, -V), tip0,
+                                    cutting_planes=K.cutting_planes)])
+    mat = CorneaMaterial(cutting_toughness_j_m2=gc, cut_spacing_m=spacing,
+                         puncture_layer_m=layer, failure_stress_pa=fail)
+    s = ExplicitSolver(build_model(mesh, mat, loads, mass_scale_factor=1e4), damping=100.0)
+    s.seed_cut_plane(tip0, ROT[:, 0], ROT[:, 1])
+    return s, tip0
+
+
+def _insert(s, travel, velocity=V):
+    """Move the blade at `velocity` (m/s, along the insertion -z) over `travel` m; the mean
+    axial force (N) of each 5 ms sample."""
+    out = []
+    t0 = s.time
+    lo, hi = s.model.body_ptr[0], s.model.body_ptr[1]
+    shift = s.body_v[0] * t0  # where the blade is now
+    s.set_body_motion(0, s.plane_p[lo:hi] + shift, s.plane_n[lo:hi],
+                      s.body_ref[0] + shift, (0.0, 0.0, -velocity))
+    imp = s.body_impulse[0, 2]
+    for k in range(1, int(round(abs(travel / velocity) / SAMPLE)) + 1):
+        s.advance_to(t0 + k * SAMPLE)
+        out.append((s.body_impulse[0, 2] - imp) / SAMPLE * np.sign(velocity))
+        imp = s.body_impulse[0, 2]
+    return np.array(out)
+
+
+PASS_M = ABOVE + K.full_width_at_m + T + 0.4e-3  # through the plate and past full width
+
+
+def _cut_plate(h, spacing=3e-5, gc=GC):
+    s, _ = _plate(h, spacing, gc)
+    f = _insert(s, PASS_M)
+    x = V * SAMPLE * np.arange(1, f.size + 1) - ABOVE  # insertion past the top surface, m
+    return s, x, f
+
+
+@pytest.fixture(scope="module")
+def plates():
+    """The plate cut on two element sizes (0.5, 0.25 mm) and two point spacings (0.03,
+    0.015 mm)."""
+    return {(h, sp): _cut_plate(h, sp) for h in (0.5e-3, 0.25e-3) for sp in (3e-5, 1.5e-5)}
+
+
+def _plateau(x, f):
+    """Samples of the plateau: the edges span the thickness (past T plus the process zone)
+    until the top surface's cut reaches full width."""
+    return (x > T + 0.25e-3) & (x < K.full_width_at_m - 0.05e-3)
+
+
+def test_points_lie_on_the_plane_mirror_symmetric_and_fill_it():
+    """Every point lies on the plane (in the current configuration) inside its element; none on
+    b = 0; the points of the whole plate are mirror images in pairs (b -> -b); the half plate
+    (x >= 0) holds exactly the b > 0 ones; the section area over s^2 gives their number
+    within 2 %."""
+    mesh = box_mesh(10, 5, 2, (5e-3, 2.5e-3, T), origin=(-2.5e-3, -1.25e-3, -T))
+    x, conn = mesh.nodes, mesh.elems
+    origin, e_a, e_b, s = np.array([0.0, 0.0, ABOVE]), ROT[:, 0], ROT[:, 1], 3e-5
+    alive = np.ones(mesh.n_elems, np.uint8)
+    pts = seed_cut_points(x, conn, np.arange(mesh.n_elems), alive, origin, e_a, e_b, s, 1.0)
+    pos = np.einsum("pa,pai->pi", pts.n, x[conn[pts.elem]])
+    np.testing.assert_allclose(pos[:, 1], 0.0, atol=1e-15)  # on the plane y = 0
+    assert np.all(pts.n >= -1e-12) and np.allclose(pts.n.sum(1), 1.0)
+    b = (pos - origin) @ e_b
+    assert np.abs(b).min() > 0.05 * s
+    mirror = np.lexsort((np.round(pos[:, 2] / 1e-12), np.round(b / 1e-12)))
+    back = np.lexsort((np.round(pos[:, 2] / 1e-12), np.round(-b / 1e-12)))
+    np.testing.assert_allclose(b[mirror], -b[back], atol=1e-15)
+    np.testing.assert_allclose(pos[mirror, 2], pos[back, 2], atol=1e-15)
+    assert abs(pts.elem.size * s * s / (5e-3 * T) - 1.0) < 0.02
+    assert pts.npts.sum() == pts.elem.size and np.all(pts.node_k >= 0)
+    half = mesh.elems[mesh.nodes[mesh.elems].mean(axis=1)[:, 0] > 0]
+    hp = seed_cut_points(x, half, np.arange(half.shape[0]), alive, origin, e_a, e_b, s, 1.0)
+    hpos = np.einsum("pa,pai->pi", hp.n, x[half[hp.elem]])
+    keep = b > 0
+    np.testing.assert_allclose(np.sort(hpos[:, 0]), np.sort(pos[keep, 0]), atol=1e-15)
+
+
+def _drive_one_point(rise, release, spacing, samples=20001):
+    """Drive a blade edge through one cut point of a box held still, calling the contact
+    kernel directly (blade frame = world frame, the blade along +x past the point, 0.01 mm off
+    the axis so edge plane 2 meets it first). Returns (work of the blade on the point J, largest
+    force N, edge penetration when it is cut m, its element's damage, the kernel's cut
+    energy J)."""
     mesh = box_mesh(10, 3, 4, (5e-3, 1.5e-3, 1e-3), origin=(-2.5e-3, -0.75e-3, -1e-3))
     mesh.elem_sets = {"band": np.arange(mesh.n_elems)}
     mesh.node_sets["none"] = np.zeros(0, np.int64)
-    tip0 = np.array([0.0, 0.0, 0.1e-3])
-    k = Keratome()
-    pts, nrm = k.world_planes(tip0, ROT)
-    loads = Loads(fixed=[("z0", "xyz")], contact_set="none", contact_elem_set="band",
-                  contact_points_per_edge=points,
-                  bodies=[RigidBody(list(zip(pts, nrm)), (0.0, 0.0, -V), tip0,
-                                    cutting_planes=k.cutting_planes)])
-    mat = CorneaMaterial(failure_stress_pa=failure_stress, cutting_stress_pa=failure_stress,
-                         cutting_release_m=release, cutting_rise_m=rise)
-    model = build_model(mesh, mat, loads, mass_scale_factor=1e4)
-    s = ExplicitSolver(model, damping=1e3)
-    forces = []
-    for t in np.arange(every, t_end + 1e-9, every):
-        s.advance_to(t)
-        forces.append(s.body_wrench[0].copy())
-    return s, model, np.array(forces)
-
-
-def test_points_are_reproducible_and_inside_their_elements():
-    _, m1, _ = _block(t_end=0.005)
-    _, m2, _ = _block(t_end=0.005)
-    assert m1.cpt_elem.size == 27 * m1.mesh.n_elems
-    np.testing.assert_array_equal(m1.cpt_n, m2.cpt_n)
-    np.testing.assert_allclose(m1.cpt_n.sum(axis=1), 1.0, atol=1e-12)
-    assert np.all(m1.cpt_n > 0)  # strictly inside: every shape function positive
-    # the stiffness bound of each node covers the points around it
-    assert np.all(m1.cpt_node_k > 0)
-
-
-def test_blade_cuts_points_in_its_path_with_a_continuous_force():
-    s, m, w = _block()
-    fz = w[:, 2]
-    assert np.all(np.isfinite(w)) and np.all(fz >= -1e-12)
-    first = np.flatnonzero(fz > 1e-3)[0]
-    assert s.clock[5] == 1.0  # breached
-    cut = s.cpt_cut.astype(bool)
-    assert cut.any()
-    # where the cut points were: on the blade plane y = 0, within the blade's width
-    xp = np.einsum("pa,pai->pi", m.cpt_n, s.X[m.mesh.elems[m.cpt_elem]])
-    assert np.all(np.abs(xp[cut, 1]) < 0.5 * Keratome().thickness_m + 0.2e-3)
-    assert np.all(np.abs(xp[cut, 0]) <= 0.5 * Keratome().full_width_m + 1e-9)
-    # the blade stays in contact: no sample without force once it has touched
-    assert np.all(fz[first:] > 1e-4)
-    # element damage is the fraction of its points that were cut
-    per = np.bincount(m.cpt_elem[cut], minlength=m.mesh.n_elems) / 27.0
-    np.testing.assert_allclose(s.dmg, np.where(s.alive == 1, per, 1.0), atol=1e-12)
-
-
-def _drive_one_point(points, rise, nx=10, sigma_c=1e6, release=0.13e-3, samples=20001):
-    """Drive a blade edge through one embedded point of a box held still, calling the contact
-    kernel directly: blade frame = world frame, the blade moving along +x at V_DRIVE past the
-    point, which sits 0.01 mm off the axis (so edge plane 2 meets it first) at mid-thickness.
-    Returns (work done by the blade on the point J, largest force magnitude N, blade travel
-    past first touch when the point is cut m, the point's spacing s m from the box's
-    dimensions, the damage of its element)."""
-    from corneal_cut_sim.fe.kernels import CK_BREACHED, N_CK, add_embedded_contact
-    size = (5e-3, 1.5e-3, 1e-3)
-    mesh = box_mesh(nx, 3, 4, size, origin=(-2.5e-3, -0.75e-3, -1e-3))
-    mesh.elem_sets = {"band": np.arange(mesh.n_elems)}
-    mesh.node_sets["none"] = np.zeros(0, np.int64)
-    k = Keratome()
-    pts, nrm = k.world_planes(np.zeros(3), np.eye(3))
-    loads = Loads(contact_set="none", contact_elem_set="band", contact_points_per_edge=points,
+    pts, nrm = K.world_planes(np.zeros(3), np.eye(3))
+    loads = Loads(contact_set="none", cut_elem_set="band",
                   bodies=[RigidBody(list(zip(pts, nrm)), (0.0, 0.0, 0.0), np.zeros(3),
-                                    cutting_planes=k.cutting_planes)])
-    mat = CorneaMaterial(failure_stress_pa=sigma_c, cutting_stress_pa=sigma_c,
-                         cutting_rise_m=rise, cutting_release_m=release)
+                                    cutting_planes=K.cutting_planes)])
+    mat = CorneaMaterial(cutting_toughness_j_m2=GC, cut_rise_m=rise, cut_release_m=release,
+                         cut_spacing_m=spacing)
     m = build_model(mesh, mat, loads)
     x = np.ascontiguousarray(mesh.nodes, float)
-    p = m.cpt_elem.size // 2
-    e = m.cpt_elem[p]
-    xp = m.cpt_n[p] @ x[mesh.elems[e]]
+    seeded = seed_cut_points(x, m.conn, m.cut_elems, np.ones(mesh.n_elems, np.uint8),
+                             np.array([0.0, 0.0, -0.5e-3]), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0),
+                             spacing, m.cut_k)
+    p = seeded.elem.size // 2
+    e = seeded.elem[p]
+    xp = seeded.n[p] @ x[mesh.elems[e]]
     y_off, behind = 0.01e-3, 1e-6
     tip0 = xp - np.array([behind, y_off, 0.0])
-    wp, wn = (np.ascontiguousarray(a) for a in k.world_planes(tip0, np.eye(3)))
-    one = slice(p, p + 1)
-    cpt = [np.ascontiguousarray(a[one]) for a in (m.cpt_elem, m.cpt_n, m.cpt_cap, m.cpt_law)]
+    wp, wn = (np.ascontiguousarray(a) for a in K.world_planes(tip0, np.eye(3)))
+    one = [np.ascontiguousarray(a[p:p + 1]) for a in (seeded.elem, seeded.n, seeded.gated)]
+    npts = np.bincount(seeded.elem, minlength=mesh.n_elems)
     cut, gmax = np.zeros(1, np.uint8), np.zeros(1)
     ncut, dmg = np.zeros(mesh.n_elems, np.int64), np.zeros(mesh.n_elems)
     alive, mass = np.ones(mesh.n_elems, np.uint8), np.ones(mesh.n_nodes)
-    clock = np.zeros(N_CK)
-    clock[CK_BREACHED] = 1.0
-    vel = np.array([[V_DRIVE, 0.0, 0.0]])
-    ts = np.linspace(0.0, 1e-3 / V_DRIVE, samples)
+    clock, en = np.zeros(N_CK), np.zeros(N_EN)
+    vel = np.array([[1.0, 0.0, 0.0]])
+    ts = np.linspace(0.0, 1e-3, samples)
     force = []
     for t in ts:
         f_ext, wrench = np.zeros_like(x), np.zeros((1, 6))
-        add_embedded_contact(mesh.elems, *cpt, m.cpt_k, m.cpt_node_k, m.cpt_per_elem,
-                             m.body_ptr, m.plane_cuts, 0.0, 1e-6,
+        add_embedded_contact(m.conn, m.cut_law, m.cut_k, m.body_ptr, m.plane_cuts, 0.0, 1e-6,
+                             *one, seeded.node_k, npts,
                              x, np.zeros_like(x), mass, t, alive, wp, wn, vel, tip0[None].copy(),
-                             clock, dmg, cut, gmax, ncut, f_ext, wrench)
+                             clock, dmg, cut, gmax, ncut, f_ext, wrench, en)
         force.append(wrench[0, :3].copy())
         if cut[0]:
             break
     assert cut[0] == 1, "the point was never cut"
     force, ts = np.array(force), ts[:len(force)]
-    work = np.trapezoid(-force @ vel[0], ts)  # the blade's power on the point, integrated
-    # the point touches edge plane 2 (normal (w/2, L, 0) / |.|) once the tip has passed it by
-    # y_off L / (w/2): travel from then on
-    touch = behind + y_off * k.full_width_at_m / (0.5 * k.full_width_m)
-    s = np.cbrt(np.prod(np.array(size) / (nx, 3, 4))) / points
-    return work, np.linalg.norm(force, axis=1).max(), V_DRIVE * ts[-1] - touch, s, dmg[e]
+    work = np.trapezoid(-force @ vel[0], ts)
+    touch = behind + y_off * K.full_width_at_m / (0.5 * K.full_width_m)
+    sin_edge = 0.5 * K.full_width_m / np.hypot(0.5 * K.full_width_m, K.full_width_at_m)
+    return (work, np.linalg.norm(force, axis=1).max(), (ts[-1] - touch) * sin_edge,
+            dmg[e] * npts[e], en[EN_CUT])
 
 
-V_DRIVE = 1.0  # m/s; the kernel is driven at fixed positions, so only travel matters
+def test_one_point_takes_the_work_gc_s2():
+    """One point driven through by an edge (the contact kernel only): the work the blade does
+    on it, integrated from the force it feels, is G_c s^2 for two spacings and two laws; the
+    force peaks at 2 G_c s^2 / (rise + release); the point is cut when the edge's penetration
+    reaches rise + release; its element's damage is then one point of its section; the kernel
+    books G_c s^2 as cut energy."""
+    step = 1e-3 / 20000
+    for rise, release, s in ((3e-5, 1e-4, 3e-5), (3e-5, 1e-4, 1.5e-5), (5e-5, 2e-4, 3e-5)):
+        work, peak, pen, dmg_pts, en_cut = _drive_one_point(rise, release, s)
+        np.testing.assert_allclose(work, GC * s * s, rtol=2e-3)
+        np.testing.assert_allclose(peak, 2 * GC * s * s / (rise + release), rtol=1e-3)
+        assert abs(pen - (rise + release)) <= 2 * step
+        assert dmg_pts == pytest.approx(1.0)
+        assert en_cut == pytest.approx(GC * s * s, rel=1e-12)
 
 
-def test_cohesive_law_work_on_one_point_is_the_work_per_volume_times_its_volume():
-    """One point driven through by an edge (the contact kernel, nothing else): the work the
-    blade does on it, integrated from the force it feels, is sigma_c s^3 with s^3 the point's
-    share of the element volume (from the box's dimensions), on 3 and 6 points per edge and on
-    a mesh twice as fine along x; the force peaks at 2 sigma_c s^3 / (rise + release); the
-    point is cut when the edge's penetration (travel x (w/2) / |(w/2, L)|) reaches
-    rise + release; its element then has lost 1 / points^3 of its stiffness. Without a rise
-    the work exceeds sigma_c s^3 only by the elastic part at the contact stiffness."""
-    sigma_c, release, rise = 1e6, 0.13e-3, 0.05e-3
-    k = Keratome()
-    sin_edge = 0.5 * k.full_width_m / np.hypot(0.5 * k.full_width_m, k.full_width_at_m)
-    step = 1e-3 / 20000  # one sample of travel, m
-    for points, nx in ((3, 10), (6, 10), (3, 20)):
-        work, peak, travel, s, dmg = _drive_one_point(points, rise, nx, sigma_c, release)
-        np.testing.assert_allclose(work, sigma_c * s ** 3, rtol=1e-4)
-        np.testing.assert_allclose(peak, 2 * sigma_c * s ** 3 / (rise + release), rtol=1e-3)
-        assert abs(travel * sin_edge - (rise + release)) <= 2 * step
-        assert dmg == pytest.approx(1.0 / points ** 3)
-    work, peak, travel, s, _ = _drive_one_point(3, 0.0, 10, sigma_c, release)
-    assert 1.0 < work / (sigma_c * s ** 3) < 1.01
-    assert release < travel * sin_edge < 1.01 * release + 2 * step
+def test_plateau_is_gc_t_dw_dx_on_two_meshes_and_two_spacings(plates):
+    """The plate cut perpendicularly: once the edges span the thickness, the force is
+    G_c t dw/dx (dw/dx = 2, the triangular tip) within 2 % on element sizes 0.5 and 0.25 mm
+    and point spacings 0.03 and 0.015 mm; its slope is below 5 % per mm; the largest change
+    between two 200 Hz samples is at most 0.02 N."""
+    expected = GC * T * 2.0
+    for key, (_, x, f) in plates.items():
+        pl = _plateau(x, f)
+        mean = f[pl].mean()
+        slope = np.polyfit(x[pl] * 1e3, f[pl], 1)[0] / mean
+        jump = np.abs(np.diff(f[pl])).max()
+        print(f"h, s = {key}: plateau {mean:.4f} N ({mean / expected - 1:+.2%}), slope "
+              f"{slope:+.3f} /mm, largest jump {jump:.4f} N")
+        assert abs(mean / expected - 1.0) < 0.02, key
+        assert abs(slope) < 0.05, key
+        assert jump <= 0.02, key
 
 
-def test_longer_release_cuts_fewer_points_over_the_same_travel():
-    """A 0.52 mm release instead of 0.13 mm (same work per volume): fewer points cut over the
-    same 0.3 s, and the points are engaged past their peak (the law's falling branch)."""
-    s1, _, _ = _block(t_end=0.3)
-    s4, m4, _ = _block(t_end=0.3, release=0.52e-3)
-    assert s4.cpt_cut.sum() < s1.cpt_cut.sum()
-    assert s4.cpt_gmax.max() > m4.cpt_law[:, 0].max()
+def test_dissipated_cut_energy_is_gc_times_the_area(plates):
+    """After the whole pass the energy the cut dissipated, the work of the blade (the area under
+    the force curve, nothing being stored at the end), equals G_c x the cut area (t x full
+    width) within 1 %; the points' own cut energy is G_c s^2 per point cut, and their area
+    n s^2 is the cut area within 1.5 % (a jittered grid's count over a 0.5 x 3.2 mm area at
+    0.03 mm, and the last points at the blade's shoulders, not cut); the fall
+    from the end of the plateau to zero takes one thickness (+- 0.1 mm) of travel, and the force
+    is back to zero."""
+    area = T * K.full_width_m
+    for key, (s, x, f) in plates.items():
+        work = f.sum() * V * SAMPLE
+        cut = s.energies()["cut"]
+        print(f"h, s = {key}: work / G_c A = {work / (GC * area):.4f}, cut energy / G_c A = "
+              f"{cut / (GC * area):.4f}")
+        assert abs(work / (GC * area) - 1.0) < 0.01, key
+        assert cut == pytest.approx(GC * key[1] ** 2 * s.cpt_cut.sum(), rel=1e-9)
+        assert abs(cut / (GC * area) - 1.0) < 0.015, key
+        pl = _plateau(x, f)
+        level = f[pl].mean()
+        r = x[np.flatnonzero(f >= 0.95 * level)[-1]]  # the last sample at the plateau
+        zero = x[np.flatnonzero((x > r) & (f < 0.01 * level))[0]]
+        print(f"  fall R-T {(zero - r) * 1e3:.3f} mm")
+        assert abs((zero - r) - T) <= 0.1e-3, key
+        assert abs(f[-1]) < 1e-4
 
 
-def test_gradual_rise_spreads_a_point_engagement():
-    """With a rise the edge force after the puncture grows more gradually: the largest change
-    between 5 ms samples, from the sample after the puncture's drop on, is less than half of
-    that without one (measured 0.040 N without, 0.008 N with a 0.05 mm rise)."""
-    jumps = []
-    for rise in (0.0, 0.05e-3):
-        _, _, w = _block(t_end=0.3, rise=rise)
-        fz = w[:, 2]
-        after = int(np.argmax(fz)) + 2  # past the peak and the drop that follows it
-        assert fz[after:].min() > 0.0  # still cutting
-        jumps.append(np.abs(np.diff(fz[after:])).max())
-    assert jumps[1] < 0.5 * jumps[0], jumps
+def test_second_insertion_through_the_same_cut_needs_no_cutting_force():
+    """Azar and Hayward: insert, retract, insert again through the same cut. The difference
+    of the first and second force curves is the cutting force: G_c t dw/dx on the plateau
+    within 2 % (the second pass meets almost nothing: no friction, the cut is made)."""
+    s, _ = _plate(0.5e-3)
+    first = _insert(s, PASS_M)
+    back = _insert(s, -PASS_M, velocity=-V)
+    second = _insert(s, PASS_M)
+    x = V * SAMPLE * np.arange(1, first.size + 1) - ABOVE
+    pl = _plateau(x, first)
+    assert np.abs(back).max() < 1e-4
+    diff = (first - second)[pl].mean()
+    assert abs(diff / (GC * T * 2.0) - 1.0) < 0.02, diff
+    assert np.abs(second).max() < 0.05 * first.max()  # the few uncut points at the shoulders
 
 
-def test_without_failure_stress_nothing_is_cut():
-    s, _, w = _block(failure_stress=np.inf, t_end=0.25)
-    assert not s.cpt_cut.any() and s.clock[5] == 0.0
-    assert w[-1, 2] > w[len(w) // 2, 2] > 0.0  # the blade only indents: force keeps rising
+def test_without_toughness_nothing_is_cut():
+    """G_c = inf: the edges never cut; the points are plain contact and the force keeps
+    rising as the blade indents."""
+    s, _ = _plate(0.5e-3, gc=np.inf)
+    f = _insert(s, 0.3e-3)
+    assert not s.cpt_cut.any() and s.dmg.max() == 0.0
+    assert f[-1] > f[len(f) // 2] > 0.0
 
 
-def test_nonlocal_puncture_stress():
-    """The breach is checked on the von Mises stress averaged over puncture_length_m around
-    the most stressed centre element: a uniform field at A breaches, one element at twice A
-    among unstressed neighbours does not (but does with radius 0), and the average equals the
-    explicit weighted sum."""
-    from corneal_cut_sim.fe.kernels import CK_BREACHED, N_CK, check_breach
-    mesh = box_mesh(6, 6, 6, (3e-3, 3e-3, 3e-3))
-    centroid = np.ascontiguousarray(mesh.nodes[mesh.elems].mean(axis=1))
-    vol = np.full(mesh.n_elems, (0.5e-3) ** 3)
-    centres = np.arange(mesh.n_elems)
+def test_posterior_layer_is_cut_only_after_its_puncture():
+    """The points within puncture_layer_m of the posterior surface (z0) are gated: with A =
+    inf none of them is cut and the force rises past the plateau as the blade tents the layer;
+    with a finite A the layer's stress reaches it (the puncture), its points are cut and the
+    force comes back to the plateau."""
+    layer = 0.05e-3
+    s, _ = _plate(0.5e-3, layer=layer)
+    assert s.cpt_gated.any() and not s.cpt_gated.all()
+    f_gated = _insert(s, T + 0.6e-3)
+    assert not s.cpt_cut[s.cpt_gated == 1].any() and s.clock[CK_BREACHED] == 0.0
+    assert s.cpt_cut[s.cpt_gated == 0].any()
+    s2, _ = _plate(0.5e-3, layer=layer, fail=0.3e6)
+    f = _insert(s2, T + 0.6e-3)
+    assert s2.clock[CK_BREACHED] == 1.0 and s2.cpt_cut[s2.cpt_gated == 1].any()
+    assert f_gated[-1] > 1.2 * f[-1]
 
-    def breached(sig, radius, a=1e6, which=centres):
-        clock = np.zeros(N_CK)
-        check_breach(sig, which, centroid, vol, radius, a, clock)
-        return bool(clock[CK_BREACHED] == 1.0)
 
-    assert breached(np.full(mesh.n_elems, 1e6), 0.8e-3)
-    spike = np.zeros(mesh.n_elems)
-    spike[40] = 2e6
-    assert breached(spike, 0.0) and not breached(spike, 0.8e-3)
-    # the weighted mean around element 40, by hand
-    d2 = ((centroid - centroid[40]) ** 2).sum(axis=1) / (0.8e-3) ** 2
-    w = np.where(d2 < 1, vol * (1 - d2) ** 2, 0.0)
-    rng = np.random.default_rng(1)
-    sig = rng.uniform(0, 1e6, mesh.n_elems)
-    sig[40] = 3e6
-    mean = (w * sig).sum() / w.sum()
-    assert breached(sig, 0.8e-3, a=mean * (1 - 1e-9)) and not breached(sig, 0.8e-3, a=mean * 1.001)
-    assert not breached(spike, 0.0, which=np.array([0, 1]))  # only the centres count
+def test_breach_is_the_posterior_elements_stress_at_A():
+    sig = np.zeros(10)
+    clock = np.zeros(N_CK)
+    check_breach(sig, np.array([2, 3]), 1e6, clock)
+    assert clock[CK_BREACHED] == 0.0
+    sig[5] = 2e6  # not a posterior element
+    check_breach(sig, np.array([2, 3]), 1e6, clock)
+    assert clock[CK_BREACHED] == 0.0
+    sig[3] = 1e6
+    check_breach(sig, np.array([2, 3]), 1e6, clock)
+    assert clock[CK_BREACHED] == 1.0
+
+
+def test_seeding_again_once_the_cut_has_begun_is_refused():
+    s, tip0 = _plate(0.5e-3)
+    _insert(s, 0.1e-3)
+    assert s.cpt_gmax.max() > 0
+    with pytest.raises(FEInputError, match="cut has begun"):
+        s.seed_cut_plane(tip0, ROT[:, 0], ROT[:, 1])
 
 
 def test_body_impulse_is_the_time_integral_of_the_wrench():
     """body_impulse accumulates body_wrench * dt step by step (what the session divides by the
     interval to report the mean wrench of a sample)."""
-    s, _, _ = _block(t_end=0.2)  # in contact by now
+    s, _ = _plate(0.5e-3)
+    _insert(s, 0.2e-3)  # in contact by now
     i0 = s.body_impulse[0].copy()
     acc = np.zeros(6)
     for _ in range(200):

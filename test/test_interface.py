@@ -48,16 +48,18 @@ def test_unset_is_none_and_set_values_cross_the_unit_edge():
     assert set(over) == {"iop_pa", "mesh"}
     assert over["iop_pa"] == pytest.approx(15.0 * PA_PER_MMHG, rel=1e-15)
     assert build_config(overrides=over) == load_insertion_config()
-    set_ = dict(defaults, **{"iop_mmhg": 20.0, "material.puncture_length_m": 0.0,
-                             "material.equivalent_strain": "von_mises", "contact_points": 3})
+    set_ = dict(defaults, **{"iop_mmhg": 20.0, "material.puncture_layer_m": 0.0,
+                             "material.equivalent_strain": "von_mises",
+                             "material.cut_spacing_m": 2e-5})
     over = I.config_overrides(set_)
     assert over["iop_pa"] == pytest.approx(2666.44774830, rel=1e-10)  # 20 x 133.3224 Pa
-    # 0 is a value, not "unset": a puncture checked on each element's own stress
-    assert over["material.puncture_length_m"] == 0.0
-    assert over["material.equivalent_strain"] == "von_mises" and over["contact_points"] == 3
+    # 0 is a value, not "unset": no posterior layer
+    assert over["material.puncture_layer_m"] == 0.0
+    assert over["material.equivalent_strain"] == "von_mises"
+    assert over["material.cut_spacing_m"] == 2e-5
     assert I.PARAMETERS["max_blade_speed_mm_s"].to_si(10.0) == pytest.approx(0.01)
     for name, bad in (("material.a_pa", -0.5), ("material.poisson", 0.6), ("iop_mmhg", -1.0),
-                      ("material.equivalent_strain", "tresca"), ("contact_points", 0)):
+                      ("material.equivalent_strain", "tresca"), ("material.cut_spacing_m", 0.0)):
         with pytest.raises(InputError, match=re.escape(name)):
             I.config_overrides(dict(defaults, **{name: bad}))
 
@@ -65,7 +67,7 @@ def test_unset_is_none_and_set_values_cross_the_unit_edge():
 def test_parameters_round_trip_a_scenario():
     """parameter_values(cfg) through the node's edge gives back cfg's physics (whole eye)."""
     cfg = load_insertion_config(None, iop_pa=17.5 * PA_PER_MMHG, mesh="refined",
-                                damping_1_s=123.0, contact_points=3)
+                                damping_1_s=123.0, friction=0.1)
     values = I.parameter_values(cfg)
     assert set(values) == set(I.PHYSICS)
     assert values["iop_mmhg"] == pytest.approx(17.5, rel=1e-15)
@@ -79,7 +81,7 @@ def test_parameters_round_trip_a_scenario():
         assert a == pytest.approx(b, rel=1e-15) if isinstance(b, float) else a == b, name
     args = I.node_arguments(values)
     assert args[:4] == ["-p", f"iop_mmhg:={values['iop_mmhg']!r}", "-p", "mesh:=refined"]
-    assert "contact_points:=3" in args
+    assert "friction:=0.1" in args
 
 
 def _string_constants(tree):

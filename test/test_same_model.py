@@ -5,7 +5,7 @@ import dataclasses
 
 import pytest
 
-from corneal_cut_sim.config import calibrated_strengths
+from corneal_cut_sim.config import CALIBRATED_KEYS, calibrated_strengths, load_material
 from corneal_cut_sim.units import mm_s_to_m_s, mmhg_to_pa
 
 
@@ -34,6 +34,11 @@ def capture(monkeypatch):
     monkeypatch.setattr(calibration, "calibrate", stop)
     monkeypatch.setattr(writer, "make_bags", lambda out, cfg, *a, **kw: stop(cfg))
     return got
+
+
+def _strengths():
+    """A and G_c of the bundled scenario: the calibration file's, else the material file's."""
+    return {**{k: getattr(load_material(), k) for k in CALIBRATED_KEYS}, **calibrated_strengths()}
 
 
 def _node_config():
@@ -66,16 +71,16 @@ def test_every_entry_point_builds_the_same_model(capture, tmp_path):
         with pytest.raises(Captured):
             run()
         cfgs[name] = capture.pop()
-    fitted = calibrated_strengths()
+    fitted = _strengths()
     ref = cfgs["simulate"]
     assert ref.material.failure_stress_pa == fitted["failure_stress_pa"]
-    assert ref.material.cutting_stress_pa == fitted["cutting_stress_pa"]
+    assert ref.material.cutting_toughness_j_m2 == fitted["cutting_toughness_j_m2"]
     assert ref.velocity_m_s == mm_s_to_m_s(2.0) and ref.iop_pa == mmhg_to_pa(15.0)
     for name, cfg in cfgs.items():
         assert cfg.material == ref.material, name
         assert cfg.geometry == ref.geometry and cfg.keratome == ref.keratome, name
         assert cfg.iop_pa == pytest.approx(ref.iop_pa, rel=1e-15), name
-        for f in ("mesh", "mass_scale_factor", "damping_1_s", "contact_points", "friction",
+        for f in ("mesh", "mass_scale_factor", "damping_1_s", "friction",
                   "approach_m", "entry_x_m", "angle_deg", "sample_rate_hz"):
             assert getattr(cfg, f) == getattr(ref, f), (name, f)
     # what each entry point sets on purpose over the shared scenario
@@ -98,7 +103,7 @@ def test_a_scenario_file_reaches_bench_and_simulate_alike(capture, tmp_path):
               "--out", str(tmp_path / "x.csv")])
     sim = capture.pop()
     assert sim.material.a_pa == 2.5e5 and sim.material.failure_stress_pa == 3.0e5
-    assert sim.material.cutting_stress_pa == calibrated_strengths()["cutting_stress_pa"]
+    assert sim.material.cutting_toughness_j_m2 == _strengths()["cutting_toughness_j_m2"]
     cfg = bench.scenario_config("realtime", True, 0.6e-3)
     assert dataclasses.replace(cfg, travel_m=load_insertion_config().travel_m,
                                hold_s=load_insertion_config().hold_s) == load_insertion_config(

@@ -57,13 +57,13 @@ def test_outputs_are_written(tmp_path):
 
 def test_calibrate_recovers_known_strengths(monkeypatch):
     """Stand-in model: peak = k_a A^0.8 and cutting force = k s^0.9, with k_a and k chosen so
-    that A* = 0.6 MPa and s* = 1.7 MPa fit the implied peaks and the paper's 2 mm/s forces; the
-    two secants must find them from 1 MPa starts in a few evaluations each, A first."""
+    that A* = 0.6 MPa and G_c* = 170 J/m^2 fit the implied peaks and the paper's 2 mm/s forces;
+    the two secants must find them from 1 MPa and 150 J/m^2 starts in a few evaluations each, A first."""
     conds, peaks = calibration.fit_conditions(), calibration.implied_peaks()
     target = np.array([f for _, _, f in conds])
     target_p = np.array([f for _, _, f in peaks])
     np.testing.assert_allclose(target_p, target / (1 - 0.123))
-    a_true, s_true = 0.6e6, 1.7e6
+    a_true, s_true = 0.6e6, 170.0
     k_a, k = target_p.mean() / a_true ** 0.8, target.mean() / s_true ** 0.9
     calls, order = [], []
 
@@ -82,33 +82,33 @@ def test_calibrate_recovers_known_strengths(monkeypatch):
     from dataclasses import replace
     from corneal_cut_sim.fe.material import CorneaMaterial
     cfg = replace(InsertionConfig(), material=CorneaMaterial(failure_stress_pa=1e6,
-                                                             cutting_stress_pa=1e6))
+                                                             cutting_toughness_j_m2=150.0))
     out = calibration.calibrate(cfg, max_evaluations=6)
     assert out["failure_stress_pa"] == pytest.approx(a_true, rel=5e-3)
-    assert out["cutting_stress_pa"] == pytest.approx(s_true, rel=5e-3)
+    assert out["cutting_toughness_j_m2"] == pytest.approx(s_true, rel=5e-3)
     assert len(calls) <= 6 and len(set(calls)) == len(calls)  # no repeated evaluation
     assert out["rms_error_n"] < 1e-3 and out["rms_peak_error_n"] < 1e-3
-    assert order == sorted(order)  # every A evaluation before the first sigma_c one
+    assert order == sorted(order)  # every A evaluation before the first G_c one
 
 
 def test_calibration_file_round_trip(tmp_path):
-    res = {"failure_stress_pa": 0.55e6, "cutting_stress_pa": 1.234e6, "rms_error_n": 0.001,
+    res = {"failure_stress_pa": 0.55e6, "cutting_toughness_j_m2": 123.4, "rms_error_n": 0.001,
            "rms_peak_error_n": 0.002, "evaluations": [(1e6, [0.0])],
            "peak_evaluations": [(1e6, [0.0])], "conditions": calibration.fit_conditions()}
     path = calibration.write_calibration(res, "realtime", str(tmp_path / "cal.yaml"))
     text = open(path).read()
     assert text.startswith("# Fitted by `corneal-cut-sim calibrate --mesh realtime`")
     assert calibrated_strengths(path) == pytest.approx(
-        {"failure_stress_pa": 0.55e6, "cutting_stress_pa": 1.234e6})
+        {"failure_stress_pa": 0.55e6, "cutting_toughness_j_m2": 123.4})
     assert calibrated_strengths(str(tmp_path / "missing.yaml")) == {}
 
 
 def test_validate_cli_on_a_short_grid(tmp_path, capsys):
-    """The command end to end on two short runs (0.6 mm of travel, past the puncture): files,
+    """The command end to end on two short runs (1.2 mm of travel, past the puncture): files,
     table, figures."""
     from corneal_cut_sim.cli import main
     cfg = tmp_path / "short.yaml"
-    cfg.write_text("travel_m: 0.6e-3\nhold_s: 0.02\n")
+    cfg.write_text("travel_m: 1.2e-3\nhold_s: 0.02\n")
     out = tmp_path / "val"
     assert main(["validate", "--config", str(cfg), "--velocities-mm-s", "2",
                  "--iops-mmhg", "15,18", "--out", str(out)]) == 0

@@ -51,15 +51,12 @@ class ModelArrays(NamedTuple):
     contact_stiffness: float    # N/m per node
     friction: float             # Coulomb coefficient
     friction_v_eps: float       # m/s regularising slip speed
-    # embedded contact points (empty without a contact element set)
-    cpt_elem: np.ndarray        # (np,) element of each point
-    cpt_n: np.ndarray           # (np, 8) shape-function values
-    cpt_cap: np.ndarray         # (np,) N peak of the cohesive law
-    cpt_law: np.ndarray         # (np, 2) m penetrations of the peak and of the cut
-    cpt_k: float                # N/m stiffness of a point
-    cpt_node_k: np.ndarray      # (nn,) N/m bound of the contact stiffness each node sees
-    cpt_per_elem: int           # points per element
-    breach_centres: np.ndarray  # (nc,) elements the puncture is checked around
+    # the cut (fracture at the blade's edges; empty without a cut element set)
+    has_cut: bool               # a cut element set exists: Eq. 4 acts through the puncture
+    cut_elems: np.ndarray       # (k,) elements the edges can cut
+    cut_law: np.ndarray         # (3,) peak force N, penetration of the peak m, of the cut m
+    cut_k: float                # N/m penalty stiffness of a cut point
+    breach_elems: np.ndarray    # (k,) posterior elements the puncture is checked on
 
 
 class State(NamedTuple):
@@ -87,7 +84,12 @@ class State(NamedTuple):
     f_int_prev: np.ndarray   # (nn, 3) N of the step before
     f_ext: np.ndarray        # (nn, 3) N
     react: np.ndarray        # (nbc,) N reactions at the prescribed dofs
-    # embedded contact points
+    # cut points (seeded on the blade's mid-plane when it meets the tissue, fe.cut_points)
+    cpt_elem: np.ndarray     # (np,) element of each point
+    cpt_n: np.ndarray        # (np, 8) its shape-function values
+    cpt_gated: np.ndarray    # (np,) uint8, 1 in the posterior layer (cut after the puncture)
+    cpt_node_k: np.ndarray   # (nn,) N/m contact stiffness each node sees through the points
+    elem_npts: np.ndarray    # (ne,) points on each element's section
     cpt_cut: np.ndarray      # (np,) uint8, 1 once cut
     cpt_gmax: np.ndarray     # (np,) m largest penetration
     elem_ncut: np.ndarray    # (ne,) cut points per element

@@ -17,8 +17,8 @@ from corneal_cut_sim.fe.material import P_FAIL, hencky_stress
 # status codes returned by advance()
 OK, INVERTED, DT_ABOVE_STABLE, NONFINITE, MAX_STEPS = 0, 1, 2, 3, 4
 # layout of the energy vector (J)
-EN_KIN, EN_INT, EN_EXT, EN_DAMP, EN_DEL, EN_STRAIN, EN_HG = 0, 1, 2, 3, 4, 5, 6
-N_EN = 7
+EN_KIN, EN_INT, EN_EXT, EN_DAMP, EN_DEL, EN_STRAIN, EN_HG, EN_CUT = 0, 1, 2, 3, 4, 5, 6, 7
+N_EN = 8
 # layout of the scalar clock vector
 CK_T, CK_DT, CK_STEPS, CK_ALPHA, CK_DTCRIT, CK_BREACHED = 0, 1, 2, 3, 4, 5
 N_CK = 6
@@ -352,60 +352,47 @@ def add_rigid_contact(nodes, body_ptr, k_pen, mu, v_eps,
 
 
 @njit(cache=True)
-def check_breach(sig_vm, centres, centroid, volume, radius, fail_stress, clock):
-    """Set clock[CK_BREACHED] = 1 once the nonlocal von Mises stress around the most stressed
-    centre element reaches fail_stress (Pa): the puncture (paper Eq. 4, regularised). The
-    average is sum_j w_j sig_vm[j] / sum_j w_j over the elements whose reference centroid
-    (centroid (ne, 3) m) lies within radius (m) of the centre's, w_j = volume[j] (1 - d^2 /
-    radius^2)^2; radius 0 takes the centre's own stress. centres (nc,): element ids. O(ne)."""
-    if clock[CK_BREACHED] > 0.0 or centres.shape[0] == 0:
+def check_breach(sig_vm, elems, fail_stress, clock):
+    """Set clock[CK_BREACHED] = 1 once the von Mises stress (sig_vm (ne,) Pa) of one of the
+    posterior elements ``elems`` (k,) of the cut reaches fail_stress (Pa): the puncture of
+    the posterior layer (paper Eq. 4)."""
+    if clock[CK_BREACHED] > 0.0:
         return
-    c = centres[0]
-    for i in range(centres.shape[0]):
-        if sig_vm[centres[i]] > sig_vm[c]:
-            c = centres[i]
-    s = sig_vm[c]
-    if radius > 0.0:
-        num = 0.0
-        den = 0.0
-        r2 = radius * radius
-        for j in range(sig_vm.shape[0]):
-            d2 = ((centroid[j, 0] - centroid[c, 0]) ** 2 + (centroid[j, 1] - centroid[c, 1]) ** 2
-                  + (centroid[j, 2] - centroid[c, 2]) ** 2) / r2
-            if d2 < 1.0:
-                w = volume[j] * (1.0 - d2) ** 2
-                num += w * sig_vm[j]
-                den += w
-        s = num / den
-    if s >= fail_stress:
-        clock[CK_BREACHED] = 1.0
+    for i in range(elems.shape[0]):
+        if sig_vm[elems[i]] >= fail_stress:
+            clock[CK_BREACHED] = 1.0
+            return
 
 
 @njit(cache=True)
-def add_embedded_contact(conn, cpt_elem, cpt_n, cpt_cap, cpt_law, k_pt, node_k, n_per_elem,
-                         body_ptr, plane_cuts, mu, v_eps,
+def add_embedded_contact(conn, cut_law, k_pt, body_ptr, plane_cuts, mu, v_eps,
+                         cpt_elem, cpt_n, cpt_gated, cpt_node_k, elem_npts,
                          x, v, mass, t, alive, plane_p, plane_n, body_v, body_ref, clock,
-                         dmg, cpt_cut, cpt_gmax, elem_ncut, f_ext, body_wrench):
-    """Penalty contact of material points embedded in elements with the rigid convex bodies,
-    and cutting of those points at the blade's edges (paper Eq. 4 on the edge traction).
+                         dmg, cpt_cut, cpt_gmax, elem_ncut, f_ext, body_wrench, en):
+    """Penalty contact of the cut points (fe.cut_points) with the rigid convex bodies, and
+    their cutting at the blade's edges: fracture, a cohesive law per unit area.
 
     Point p sits in element cpt_elem[p] at shape-function values cpt_n[p] (8,); its position is
     sum_a N_a x_a, and its contact force (the law of :func:`add_rigid_contact`, stiffness k_pt
-    N/m) is spread to the element's nodes by the same N_a. Cutting: once the tissue is breached
-    (clock[CK_BREACHED] = 1, set by :func:`check_breach`), a point pushed by a cutting plane
-    (plane_cuts[j] = 1) follows a triangular cohesive law in its penetration g: up to
-    cpt_cap[p] N at g = cpt_law[p, 0] m (the rise), then down to zero at g = cpt_law[p, 1] m (the
-    release), unloading along the secant (cpt_gmax (np,) holds the largest g);
-    once engaged a point stays on its cutting plane (the blade's faces cannot push it aside).
-    At zero it is cut: it carries nothing more and its element's damage becomes
-    elem_ncut / n_per_elem (stiffness removed in proportion, deleted when all are cut).
-    Adds to f_ext and body_wrench (not reset here). node_k (nn,) N/m bounds the contact
-    stiffness each node can see; returns the smallest contact step 2 sqrt(m / node_k) (s) over
-    the nodes of points in contact.
+    N/m) is spread to the element's nodes by the same N_a. A point pushed by a cutting plane
+    (plane_cuts[j] = 1) follows a triangular cohesive law in its penetration g from first
+    contact (points of the posterior layer, cpt_gated[p] = 1, only once clock[CK_BREACHED] = 1,
+    the puncture; before it they are plain contact): up to cut_law[0] N at g = cut_law[1] m
+    (the rise), then down to zero at g = cut_law[2] m (the release), unloading along the secant
+    (cpt_gmax (np,) holds the largest g); once engaged a point stays on its cutting plane (the
+    blade's faces cannot push it aside). At zero it is cut: it carries nothing more, the work
+    of its law, cut_law[0] cut_law[2] / 2 = G_c s^2, goes to en[EN_CUT], and its element's
+    damage becomes elem_ncut / elem_npts (the cut fraction of its section; deleted at 1).
+    Adds to f_ext and body_wrench (not reset here). cpt_node_k (nn,) N/m bounds the contact
+    stiffness each node can see; returns the smallest contact step 2 sqrt(m / cpt_node_k) (s)
+    over the nodes of points in contact.
     """
     dt_c = np.inf
     nbody = body_ptr.shape[0] - 1
     breached = clock[CK_BREACHED] > 0.0
+    cap = cut_law[0]
+    d_c = cut_law[1]
+    d_u = cut_law[2]
     for p in range(cpt_elem.shape[0]):
         e = cpt_elem[p]
         if alive[e] == 0 or cpt_cut[p] != 0:
@@ -430,19 +417,17 @@ def add_embedded_contact(conn, cpt_elem, cpt_n, cpt_cap, cpt_law, k_pt, node_k, 
                 if j_best < 0:  # a body without cutting planes
                     continue
             fn = -k_pt * g_best
-            if breached and plane_cuts[j_best] != 0:
+            if plane_cuts[j_best] != 0 and (breached or cpt_gated[p] == 0):
                 # triangular cohesive law: up to the cap at d_c, then down to zero at d_u;
                 # unloading along the secant; cut at d_u
                 pen = -g_best
-                cap = cpt_cap[p]
-                d_c = cpt_law[p, 0]
-                d_u = cpt_law[p, 1]
                 gm = max(cpt_gmax[p], pen)
                 cpt_gmax[p] = gm
                 if gm >= d_u:
                     cpt_cut[p] = 1
                     elem_ncut[e] += 1
-                    dmg[e] = max(dmg[e], min(1.0, elem_ncut[e] / n_per_elem))
+                    dmg[e] = max(dmg[e], min(1.0, elem_ncut[e] / elem_npts[e]))
+                    en[EN_CUT] += 0.5 * cap * d_u
                     break
                 env = cap * gm / d_c if gm <= d_c else cap * (d_u - gm) / (d_u - d_c)
                 fn = env * pen / gm
@@ -462,8 +447,8 @@ def add_embedded_contact(conn, cpt_elem, cpt_n, cpt_cap, cpt_law, k_pt, node_k, 
                 f_ext[n, 0] += na * f0
                 f_ext[n, 1] += na * f1
                 f_ext[n, 2] += na * f2
-                if mass[n] > 0.0 and node_k[n] > 0.0:
-                    dt_c = min(dt_c, 2.0 * math.sqrt(mass[n] / node_k[n]))
+                if mass[n] > 0.0 and cpt_node_k[n] > 0.0:
+                    dt_c = min(dt_c, 2.0 * math.sqrt(mass[n] / cpt_node_k[n]))
             _react(body_wrench, b, f0, f1, f2, px - body_ref[b, 0] - s0, py - body_ref[b, 1] - s1,
                    pz - body_ref[b, 2] - s2)
     return dt_c

@@ -39,10 +39,10 @@ from corneal_cut_sim.fe.errors import FEInputError
 
 KAPPA = {"paper": 2.0 / 3.0, "von_mises": math.sqrt(2.0) / 3.0}
 
-# layout of the flat parameter vector passed to kernels: the constitutive constants, the
-# failure stress A (Pa) and the puncture's nonlocal radius (m)
-P_A, P_B, P_R, P_K, P_G0, P_FAIL, P_PUNCTURE = 0, 1, 2, 3, 4, 5, 6
-N_PARAMS = 7
+# layout of the flat parameter vector passed to kernels: the constitutive constants and the
+# failure stress A (Pa)
+P_A, P_B, P_R, P_K, P_G0, P_FAIL = 0, 1, 2, 3, 4, 5
+N_PARAMS = 6
 
 
 @dataclass(frozen=True)
@@ -53,22 +53,21 @@ class CorneaMaterial:
     ratio (-); density_kg_m3 (kg/m^3); failure_stress_pa: Eq. 4 von Mises failure stress A (Pa),
     inf (the default): the tissue never fails; equivalent_strain: 'paper' (Eq. 3 as printed) or
     'von_mises'. fracture_energy_j_m2: energy per unit cut area released while an element that
-    reached A softens to deletion (crack-band regularisation); 0 deletes at once, as in the
-    paper's Eq. 4. cutting_stress_pa: the tissue's resistance to the blade's edges, sigma_c: the
-    work (J/m^3 = Pa) the edges do per unit volume of tissue they cut through (Eq. 4 on the edge
-    traction of embedded contact points, see fe.model.Loads); inf (the default): the edges
-    never cut. cutting_rise_m: the edge's penetration (m) over which a point's traction rises to
-    its peak (0: at once, at the contact stiffness); cutting_release_m: the further penetration
+    reached A softens to deletion (crack-band regularisation, for elements without a cut
+    plane); 0 deletes at once, as in the paper's Eq. 4.
+
+    The cut by the blade's edges (fracture, see fe.cut_points and fe.model.Loads):
+    cutting_toughness_j_m2: G_c, the work (J/m^2) the edges do per unit area of cut surface; inf
+    (the default): the edges never cut. cut_spacing_m: spacing (m) of the cut points on the
+    blade's mid-plane (each carries the work G_c s^2); cut_rise_m: the edge's penetration (m)
+    over which a point's traction rises to its peak; cut_release_m: the further penetration
     (m) over which it falls back to zero, when the point is cut (the cohesive process zone).
-    They fix the cohesive law of a point of spacing s: peak force 2 cutting_stress_pa s^3 /
-    (rise + release), so that the work per unit volume and the lengths of the law are the same
-    on every mesh (a gradual rise and a release longer than the spacing make the cut front
-    advance smoothly instead of in stick-slip bursts). puncture_length_m: radius (m) of the
-    nonlocal average of the von Mises stress that the puncture (A) is checked on, where the
-    blade meets embedded points: the singular stress under a sharp tip, taken element by
-    element, reaches A sooner the finer the mesh; its average over a fixed material volume does
-    not (nonlocal regularisation); 0 = each element's own stress. The defaults are the
-    library's; the scenario's values come from the config files (corneal_cut_sim.config).
+    Peak force per point 2 G_c s^2 / (rise + release): the work per unit area and the lengths
+    of the law are the same on every mesh. puncture_layer_m: thickness (m) of the posterior
+    layer (Descemet's membrane and endothelium) whose cut points are not cut until the layer
+    is punctured, when the von Mises stress of a posterior element of the cut region reaches A
+    (Eq. 4); 0 = no such layer. The defaults are the library's; the scenario's values come
+    from the config files (corneal_cut_sim.config).
     """
 
     a_pa: float = 0.22e6
@@ -78,10 +77,11 @@ class CorneaMaterial:
     failure_stress_pa: float = math.inf
     equivalent_strain: str = "paper"
     fracture_energy_j_m2: float = 0.0
-    cutting_stress_pa: float = math.inf
-    cutting_rise_m: float = 0.0
-    cutting_release_m: float = 1.0e-3
-    puncture_length_m: float = 0.0
+    cutting_toughness_j_m2: float = math.inf
+    cut_spacing_m: float = 3.0e-5
+    cut_rise_m: float = 3.0e-5
+    cut_release_m: float = 1.0e-4
+    puncture_layer_m: float = 0.0
     visco_g: float = 0.0
     visco_tau_s: float = 0.0
 
@@ -98,21 +98,18 @@ class CorneaMaterial:
                 and math.isfinite(self.fracture_energy_j_m2) and self.fracture_energy_j_m2 >= 0):
             raise FEInputError("material constant fracture_energy_j_m2 must be finite and >= 0, "
                                f"got {self.fracture_energy_j_m2!r}")
-        c = self.cutting_stress_pa
+        c = self.cutting_toughness_j_m2
         if not (isinstance(c, (int, float)) and not math.isnan(c) and c >= 0):
-            raise FEInputError(f"material constant cutting_stress_pa must be >= 0, got {c!r}")
-        r = self.cutting_release_m
-        if not (isinstance(r, (int, float)) and math.isfinite(r) and r > 0):
-            raise FEInputError("material constant cutting_release_m must be a positive length "
-                               f"(m), got {r!r}")
-        r = self.cutting_rise_m
-        if not (isinstance(r, (int, float)) and math.isfinite(r) and r >= 0):
-            raise FEInputError("material constant cutting_rise_m must be a length >= 0 (m), "
-                               f"got {r!r}")
-        r = self.puncture_length_m
-        if not (isinstance(r, (int, float)) and math.isfinite(r) and r >= 0):
-            raise FEInputError("material constant puncture_length_m must be a number >= 0 (m), "
-                               f"got {r!r}")
+            raise FEInputError(f"material constant cutting_toughness_j_m2 must be >= 0, got {c!r}")
+        for name, low in (("cut_spacing_m", 0.0), ("cut_release_m", 0.0), ("cut_rise_m", None),
+                          ("puncture_layer_m", None)):
+            r = getattr(self, name)
+            ok = isinstance(r, (int, float)) and math.isfinite(r)
+            ok = ok and (r > low if low is not None else r >= 0)
+            if not ok:
+                rel = "> 0" if low is not None else ">= 0"
+                raise FEInputError(f"material constant {name} must be a length {rel} (m), "
+                                   f"got {r!r}")
         if not (isinstance(self.poisson, (int, float)) and -1.0 < self.poisson < 0.5):
             raise FEInputError(f"material poisson must lie in (-1, 0.5), got {self.poisson!r}")
         if self.equivalent_strain not in KAPPA:
@@ -120,11 +117,6 @@ class CorneaMaterial:
                                f"got {self.equivalent_strain!r}")
         if self.visco_g != 0.0 or self.visco_tau_s != 0.0:
             raise FEInputError("viscoelastic terms are not switched on in this version of the core")
-
-    @property
-    def edge_resistance_pa(self):
-        """Resistance to the blade's edges sigma_c (J/m^3 = Pa): cutting_stress_pa."""
-        return self.cutting_stress_pa
 
     @property
     def r(self):
@@ -155,7 +147,7 @@ class CorneaMaterial:
         p = np.zeros(N_PARAMS)
         p[P_A], p[P_B], p[P_R] = self.a_pa, self.b, self.r
         p[P_K], p[P_G0] = self.bulk_modulus, self.shear_modulus0
-        p[P_FAIL], p[P_PUNCTURE] = self.failure_stress_pa, self.puncture_length_m
+        p[P_FAIL] = self.failure_stress_pa
         return p
 
 

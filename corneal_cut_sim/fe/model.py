@@ -7,7 +7,7 @@ import numpy as np
 from corneal_cut_sim.fe.bundles import ModelArrays
 from corneal_cut_sim.fe.errors import FEInputError
 from corneal_cut_sim.fe.hex8 import (hourglass_vectors, lumped_mass_weights, mean_gradient,
-                                     reference_gradients, XI)
+                                     reference_gradients)
 from corneal_cut_sim.fe.material import CorneaMaterial
 from corneal_cut_sim.fe.mesh import HexMesh, check_mesh
 
@@ -43,17 +43,18 @@ class Loads:
     with the nodes of node set contact_set; contact_stiffness N/m per node
     (default: 10 x the P-wave modulus times the mean element size); friction: Coulomb
     coefficient (default 0), regularised below the slip speed friction_v_eps (m/s).
-    contact_elem_set: an element set whose elements also carry embedded contact points, a
-    regular grid of m^3 per element (m = contact_points_per_edge), each with stiffness
-    contact_stiffness / m^2 (a blade thinner than an element cannot slip between the nodes
-    there). With such points Eq. 4 acts on them instead of deleting elements: once the von
-    Mises stress averaged over the material's puncture_length_m around an element carrying
-    points reaches A (the tissue is breached, kernels.check_breach), a point pushed by a
-    cutting plane follows a cohesive law of peak force 2 sigma_c s^3 / (r + L) (s = V_e^(1/3) / m
-    its spacing, sigma_c the material's edge resistance, J/m^3), reached over r, the material's
-    cutting_rise_m, and released over L, its cutting_release_m; then it is cut (work sigma_c s^3
-    per point: the same per unit volume on every mesh); elements lose stiffness in proportion
-    to their cut points (kernels.add_embedded_contact).
+    cut_elem_set: an element set the blade's cutting planes cut (fracture): the blade meets it
+    through cut points that the solver seeds on the blade's mid-plane when the blade reaches
+    the tissue (fe.cut_points; :meth:`ExplicitSolver.seed_cut_plane`), not through its nodes
+    (leave them out of contact_set). A point pushed by a cutting plane follows a triangular
+    cohesive law in its penetration: peak force 2 G_c s^2 / (r + L) reached over r, the
+    material's cut_rise_m, released over L, its cut_release_m; then it is cut. Each point takes
+    the work G_c s^2 (G_c the material's cutting_toughness_j_m2, s its cut_spacing_m), so the
+    work is G_c per unit area of cut surface on every mesh; an element loses stiffness in
+    proportion to the cut fraction of its section's points and is deleted when all are cut.
+    cut_layer_set: the facet set of the posterior surface: the points within the material's
+    puncture_layer_m of it are cut only after the puncture, when the von Mises stress of an
+    element of cut_elem_set on that surface reaches A (Eq. 4); None = no such layer.
     """
 
     pressures: list = field(default_factory=list)
@@ -68,8 +69,8 @@ class Loads:
     contact_stiffness: float = None
     friction: float = 0.0
     friction_v_eps: float = 1e-6
-    contact_elem_set: str = None
-    contact_points_per_edge: int = 4
+    cut_elem_set: str = None
+    cut_layer_set: str = None
 
 
 @dataclass
@@ -77,7 +78,8 @@ class Model:
     """A hex8 model, built by :func:`build_model`: the mesh, the material, the integration rule,
     the kernels' read-only arrays (:class:`bundles.ModelArrays`, also read as attributes of the
     model: ``model.dndx``) and the rigid bodies' placement at t = 0 (plane_p, plane_n (npl, 3),
-    body_v, body_ref (nb, 3); the solver's state starts from them)."""
+    body_v, body_ref (nb, 3); the solver's state starts from them) and the facet set of the
+    posterior layer of the cut (Loads.cut_layer_set)."""
 
     mesh: HexMesh
     material: CorneaMaterial
@@ -87,6 +89,7 @@ class Model:
     plane_n: np.ndarray
     body_v: np.ndarray
     body_ref: np.ndarray
+    cut_layer_set: str = None
 
     def __getattr__(self, name):
         arrays = self.__dict__.get("arrays")
@@ -218,18 +221,8 @@ def build_model(mesh, material, loads=None, rule="reduced", hourglass=0.05,
     bc_dofs, bc_vals = np.concatenate(dofs), np.concatenate(vals)
     contact_nodes, body_ptr, plane_p, plane_n, plane_cuts, body_v, body_ref, k_pen = _contact(
         mesh, loads, material, volume)
-    cpt_elem, cpt_n, spacing, cpt_k, cpt_node_k = _embedded_points(mesh, loads, contact_nodes,
-                                                                   k_pen, volume)
-    # cohesive law of each point: rise and release over fixed lengths, peak force such that the
-    # work per point is sigma_c s^3 (per unit volume: the same on every mesh)
-    rise, release = material.cutting_rise_m, material.cutting_release_m
-    sigma_c = material.edge_resistance_pa
-    if not math.isfinite(sigma_c):  # edges that never cut: the points are plain contact
-        plane_cuts = np.zeros_like(plane_cuts)
-        sigma_c = 0.0
-    cpt_cap = 2.0 * sigma_c * spacing ** 3 / (rise + release)
-    d_peak = np.maximum(rise, cpt_cap / cpt_k)  # no points: empty (cpt_k is 0 then)
-    cpt_law = np.ascontiguousarray(np.column_stack([d_peak, d_peak + release]))
+    cut_elems, cut_law, cut_k, breach_elems, plane_cuts = _cut_law(mesh, loads, material,
+                                                                   k_pen, volume, plane_cuts)
     # a dof named twice keeps its last definition
     _, last = np.unique(bc_dofs[::-1], return_index=True)
     keep = np.sort(bc_dofs.size - 1 - last)
@@ -245,39 +238,39 @@ def build_model(mesh, material, loads=None, rule="reduced", hourglass=0.05,
         contact_nodes=contact_nodes, body_ptr=body_ptr, plane_cuts=plane_cuts,
         contact_stiffness=k_pen, friction=float(loads.friction),
         friction_v_eps=float(loads.friction_v_eps),
-        cpt_elem=cpt_elem, cpt_n=cpt_n, cpt_cap=cpt_cap, cpt_law=cpt_law, cpt_k=cpt_k,
-        cpt_node_k=cpt_node_k, cpt_per_elem=int(loads.contact_points_per_edge) ** 3,
-        breach_centres=np.unique(cpt_elem))
+        has_cut=loads.cut_elem_set is not None, cut_elems=cut_elems, cut_law=cut_law,
+        cut_k=cut_k, breach_elems=breach_elems)
     return Model(mesh=mesh, material=material, rule=rule, arrays=arrays, plane_p=plane_p,
-                 plane_n=plane_n, body_v=body_v, body_ref=body_ref)
+                 plane_n=plane_n, body_v=body_v, body_ref=body_ref,
+                 cut_layer_set=loads.cut_layer_set)
 
 
-def _embedded_points(mesh, loads, contact_nodes, k_pen, volume):
-    """Embedded contact points: element (np,), shape-function values (np, 8), spacing (np,) m
-    (V_e^(1/3) / m), stiffness N/m, and the bound (nn,) N/m of the contact stiffness each node
-    can see."""
-    node_k = np.zeros(mesh.n_nodes)
-    node_k[contact_nodes] = k_pen
-    name, m = loads.contact_elem_set, loads.contact_points_per_edge
+def _cut_law(mesh, loads, material, k_pen, volume, plane_cuts):
+    """The cut law: elements (k,) that can be cut, law (3,) = (peak force N, penetration of the
+    peak m, of the cut m), penalty stiffness of a point N/m, the posterior elements (k,) the
+    puncture is checked on, and the plane flags (zeroed if the edges never cut)."""
+    none = np.zeros(0, np.int64)
+    name = loads.cut_elem_set
     if name is None:
-        return np.zeros(0, np.int64), np.zeros((0, 8)), np.zeros(0), 0.0, node_k
+        return none, np.zeros(3), 0.0, none, plane_cuts
     if name not in mesh.elem_sets:
         raise FEInputError(f"unknown element set {name!r}; known: {sorted(mesh.elem_sets)}")
-    if not (isinstance(m, (int, np.integer)) and 1 <= m <= 8):
-        raise FEInputError(f"contact_points_per_edge must be an integer in 1-8, got {m!r}")
-    # jittered grid: one point at a reproducible random place in each of the m^3 sub-cells, so
-    # that the blade's edge does not meet whole rows of points at once
     elems = np.asarray(mesh.elem_sets[name], dtype=np.int64)
-    g = -1.0 + 2.0 * np.arange(m) / m
-    corner = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
-    rng = np.random.default_rng(12345)
-    xi = corner[None, :, :] + (2.0 / m) * rng.uniform(0.05, 0.95, (elems.size, m ** 3, 3))
-    t = 1.0 + XI[None, None, :, :] * xi[:, :, None, :]  # (ne, m^3, 8, 3)
-    n = (0.125 * t[..., 0] * t[..., 1] * t[..., 2]).reshape(-1, 8)
-    k_pt = k_pen / m ** 2
-    np.add.at(node_k, np.repeat(mesh.elems[elems], m ** 3, axis=0), k_pt * n)
-    cpt_elem = np.repeat(elems, m ** 3)
-    return cpt_elem, np.ascontiguousarray(n), np.cbrt(volume[cpt_elem]) / m, float(k_pt), node_k
+    s, rise, release = material.cut_spacing_m, material.cut_rise_m, material.cut_release_m
+    # a point's share of the nodes' penalty: the same stiffness per unit area of the plane
+    k_pt = k_pen * s * s / float(np.mean(volume[elems])) ** (2.0 / 3.0)
+    gc = material.cutting_toughness_j_m2
+    if not math.isfinite(gc):  # edges that never cut: the points are plain contact
+        plane_cuts, gc = np.zeros_like(plane_cuts), 0.0
+    cap = 2.0 * gc * s * s / (rise + release)
+    d_peak = max(rise, cap / k_pt)
+    breach = none
+    if loads.cut_layer_set is not None:
+        if loads.cut_layer_set not in mesh.facet_sets:
+            raise FEInputError(f"unknown facet set {loads.cut_layer_set!r}; known: "
+                               f"{sorted(mesh.facet_sets)}")
+        breach = np.intersect1d(mesh.facet_sets[loads.cut_layer_set][:, 0], elems)
+    return elems, np.array([cap, d_peak, d_peak + release]), float(k_pt), breach, plane_cuts
 
 
 def _softening_strain(material, volume):

@@ -5,6 +5,7 @@ import numpy as np
 
 from corneal_cut_sim.fe import kernels as K
 from corneal_cut_sim.fe.bundles import Controls, State
+from corneal_cut_sim.fe.cut_points import depth_above, seed_cut_points
 from corneal_cut_sim.fe.errors import FEInputError, InstabilityError
 from corneal_cut_sim.fe.stepper import advance
 
@@ -53,8 +54,10 @@ class ExplicitSolver:
             dt_e=np.full(ne, np.inf), dmg=np.zeros(ne), eps0=np.full(ne, -1.0),
             f_int=np.zeros((nn, 3)), f_int_prev=np.zeros((nn, 3)), f_ext=np.zeros((nn, 3)),
             react=np.zeros(m.bc_dofs.size),
-            cpt_cut=np.zeros(m.cpt_elem.shape[0], dtype=np.uint8),
-            cpt_gmax=np.zeros(m.cpt_elem.shape[0]), elem_ncut=np.zeros(ne, dtype=np.int64),
+            cpt_elem=np.zeros(0, np.int64), cpt_n=np.zeros((0, 8)),
+            cpt_gated=np.zeros(0, np.uint8), cpt_node_k=np.zeros(nn),
+            elem_npts=np.zeros(ne, np.int64), cpt_cut=np.zeros(0, dtype=np.uint8),
+            cpt_gmax=np.zeros(0), elem_ncut=np.zeros(ne, dtype=np.int64),
             plane_p=m.plane_p.copy(), plane_n=m.plane_n.copy(), body_v=m.body_v.copy(),
             body_ref=m.body_ref.copy(), body_wrench=np.zeros((nb, 6)),
             body_impulse=np.zeros((nb, 6)), en=np.zeros(K.N_EN), clock=np.zeros(K.N_CK))
@@ -80,9 +83,53 @@ class ExplicitSolver:
         return {k: a.copy() for k, a in self.state._asdict().items()}
 
     def restore(self, snap):
-        """Put back a state taken by :meth:`snapshot` (copied, so it can be restored again)."""
+        """Put back a state taken by :meth:`snapshot` (copied, so it can be restored again).
+        Arrays are refilled in place; only the cut points' (seeded since) are replaced."""
+        new = {}
         for k, a in self.state._asdict().items():
-            a[...] = snap[k]
+            if a.shape == snap[k].shape:
+                a[...] = snap[k]
+            else:
+                new[k] = snap[k].copy()
+        if new:
+            self.state = self.state._replace(**new)
+
+    @property
+    def cut_seeded(self):
+        """True once cut points have been seeded (:meth:`seed_cut_plane`)."""
+        return self.cpt_elem.shape[0] > 0
+
+    def seed_cut_plane(self, origin, e_a, e_b):
+        """Seed the cut points (fe.cut_points) on the plane through origin (3,) m spanned by
+        the unit vectors e_a (insertion direction) and e_b (width) in the current
+        configuration, replacing any not yet engaged. Returns the number of points. Raises
+        FEInputError once a point has been engaged by an edge (the cut has begun)."""
+        m = self.model
+        if not m.has_cut:
+            raise FEInputError("the model has no cut element set (Loads.cut_elem_set)")
+        if np.any(self.cpt_gmax > 0.0) or np.any(self.cpt_cut):
+            raise FEInputError("the cut has begun: its plane cannot be seeded again")
+        e_a, e_b = (np.asarray(a, float) for a in (e_a, e_b))
+        if not (np.all(np.isfinite(origin)) and np.all(np.isfinite(e_a))
+                and np.all(np.isfinite(e_b))):
+            raise FEInputError("cut plane contains NaN or Inf")
+        e_a = e_a / np.linalg.norm(e_a)
+        e_b = e_b - (e_b @ e_a) * e_a
+        e_b = e_b / np.linalg.norm(e_b)
+        depth = None
+        if m.cut_layer_set is not None:
+            depth = depth_above(self.x, m.mesh.facet_nodes(m.cut_layer_set).astype(np.int64))
+        pts = seed_cut_points(self.x, m.conn, m.cut_elems, self.alive, origin, e_a, e_b,
+                              m.material.cut_spacing_m, m.cut_k, depth,
+                              m.material.puncture_layer_m)
+        self._set_cut_points(pts)
+        return int(pts.elem.size)
+
+    def _set_cut_points(self, pts):
+        npt = pts.elem.size
+        self.state = self.state._replace(
+            cpt_elem=pts.elem, cpt_n=pts.n, cpt_gated=pts.gated, cpt_node_k=pts.node_k,
+            elem_npts=pts.npts, cpt_cut=np.zeros(npt, np.uint8), cpt_gmax=np.zeros(npt))
 
     # -- stepping -------------------------------------------------------------------------
     def advance_to(self, t_end, max_steps=10**9, hold_time=math.inf):
@@ -157,14 +204,18 @@ class ExplicitSolver:
 
     def energies(self):
         """Energy bookkeeping (J): kinetic, internal (work of element forces, live elements),
-        strain (stored W V + hourglass), external work, damping dissipation, deleted, balance error."""
+        strain (stored W V + hourglass), external work, damping dissipation, deleted, balance
+        error, and cut: the work dissipated by the cut points (outside the nodes' balance, as
+        the points carry no mass)."""
         live = self.alive.astype(bool)
         e = {"kinetic": float(self.en[K.EN_KIN]), "internal": float(self.e_int[live].sum()),
              "strain": float(self.e_strain[live].sum()), "hourglass": float(self.en[K.EN_HG]),
              "external_work": float(self.en[K.EN_EXT]), "damping": float(self.en[K.EN_DAMP]),
              "deleted": float(self.en[K.EN_DEL])}
+        cut = float(self.en[K.EN_CUT])
         e["balance_error"] = e["external_work"] - (e["kinetic"] + e["internal"] + e["damping"]
                                                    + e["deleted"])
+        e["cut"] = cut  # the work of the cut points' laws (G_c per unit cut area)
         return e
 
     def set_body_motion(self, b, points, normals, reference, velocity):

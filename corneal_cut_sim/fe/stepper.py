@@ -19,7 +19,7 @@ from corneal_cut_sim.fe.kernels import (CK_ALPHA, CK_DT, CK_DTCRIT, CK_STEPS, CK
                                         MAX_STEPS, NONFINITE, OK, add_embedded_contact,
                                         add_follower_pressure, add_rigid_contact, check_breach,
                                         delete_failed, element_forces, gather_nodal, interp)
-from corneal_cut_sim.fe.material import P_FAIL, P_PUNCTURE
+from corneal_cut_sim.fe.material import P_FAIL
 
 
 @njit(parallel=True, cache=True)
@@ -116,7 +116,7 @@ def forces(m, d, dt_prev):
     return element_forces(
         # Model
         m.X, m.conn, m.dndx, m.wdet, m.gamma, m.hg_scale, m.char_len, m.rho_e, m.params,
-        m.eps_f, m.cpt_elem.shape[0] == 0,  # embedded points, if any, carry the failure
+        m.eps_f, not m.has_cut,  # with a cut, Eq. 4 acts through the puncture
         # Data in
         d.x, d.v, dt_prev, d.alive,
         # Data out
@@ -153,7 +153,7 @@ def external_loads(m, d, t_load):
 
 @njit(cache=True)
 def contact(m, d, t):
-    """Contact at time t (s): contact nodes and embedded points against the rigid bodies
+    """Contact at time t (s): contact nodes and cut points against the rigid bodies
     (penalty, friction), the puncture check and the cutting of the points. Adds to f_ext,
     sets body_wrench; returns the contact springs' critical step (s), inf without contact."""
     dt_contact = add_rigid_contact(
@@ -163,17 +163,16 @@ def contact(m, d, t):
         d.x, d.v, d.mass, t, d.plane_p, d.plane_n, d.body_v, d.body_ref,
         # Data out
         d.f_ext, d.body_wrench)
-    if m.cpt_elem.shape[0] > 0:
-        check_breach(d.sig_vm, m.breach_centres, m.centroid, m.volume, m.params[P_PUNCTURE],
-                     m.params[P_FAIL], d.clock)
+    if d.cpt_elem.shape[0] > 0:
+        check_breach(d.sig_vm, m.breach_elems, m.params[P_FAIL], d.clock)
         dt_contact = min(dt_contact, add_embedded_contact(
             # Model
-            m.conn, m.cpt_elem, m.cpt_n, m.cpt_cap, m.cpt_law, m.cpt_k, m.cpt_node_k,
-            m.cpt_per_elem, m.body_ptr, m.plane_cuts, m.friction, m.friction_v_eps,
+            m.conn, m.cut_law, m.cut_k, m.body_ptr, m.plane_cuts, m.friction, m.friction_v_eps,
             # Data in
+            d.cpt_elem, d.cpt_n, d.cpt_gated, d.cpt_node_k, d.elem_npts,
             d.x, d.v, d.mass, t, d.alive, d.plane_p, d.plane_n, d.body_v, d.body_ref, d.clock,
             # Data out
-            d.dmg, d.cpt_cut, d.cpt_gmax, d.elem_ncut, d.f_ext, d.body_wrench))
+            d.dmg, d.cpt_cut, d.cpt_gmax, d.elem_ncut, d.f_ext, d.body_wrench, d.en))
     return dt_contact
 
 

@@ -24,9 +24,10 @@ from corneal_cut_sim.scenario.session import CuttingSession
 from corneal_cut_sim.scenario.trace import Sample, Trace
 from corneal_cut_sim.units import PA_PER_MMHG, mmhg_to_pa, pa_to_mmhg
 
-#: library default of the Eq. 4 failure stress A (puncture) and the edge resistance sigma_c:
-#: provisional (the paper states neither); config/calibration.yaml holds the fitted values
+#: library defaults of the Eq. 4 failure stress A (puncture) and the cutting toughness G_c:
+#: provisional (the paper states neither); the config files hold the scenario's values
 PROVISIONAL_STRENGTH_PA = 1.0e6
+PROVISIONAL_TOUGHNESS_J_M2 = 150.0
 
 
 @dataclass
@@ -42,7 +43,7 @@ class InsertionConfig:
     keratome: Keratome = field(default_factory=Keratome)
     material: CorneaMaterial = field(
         default_factory=lambda: CorneaMaterial(failure_stress_pa=PROVISIONAL_STRENGTH_PA,
-                                               cutting_stress_pa=PROVISIONAL_STRENGTH_PA))
+                                               cutting_toughness_j_m2=PROVISIONAL_TOUGHNESS_J_M2))
     entry_x_m: float = -3e-3
     angle_deg: float = 90.0
     approach_m: float = 0.2e-3
@@ -51,7 +52,6 @@ class InsertionConfig:
     sample_rate_hz: float = 200.0
     mass_scale_factor: float = 1e4
     damping_1_s: float = 300.0
-    contact_points: int = 4
     friction: float = 0.0
 
     def check(self):
@@ -138,8 +138,7 @@ class Insertion:
         """Approach, insert and hold, from the pressurised state. Returns the
         :class:`~corneal_cut_sim.scenario.trace.Trace`. on_sample(sample, session) is called
         after every sample (rerun logging). Sets breach_time_s: the first sample (s) at which the
-        tissue had failed (the puncture, Eq. 4 on the nonlocal element stress), NaN if it never
-        did."""
+        posterior layer had been punctured (Eq. 4), NaN if it never was."""
         s = self.session
         s.reset()
         s.place_blade(self.tip0, self.rotation)

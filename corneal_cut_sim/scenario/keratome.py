@@ -74,11 +74,12 @@ class Keratome:
         r = np.asarray(rotation, float)
         return np.asarray(tip_position, float) + pts @ r.T, nrm @ r.T
 
-    def contains(self, points, tip_position, rotation):
-        """Boolean (n,): points (n, 3) m inside the blade."""
+    def contains(self, points, tip_position, rotation, margin=0.0):
+        """Boolean (n,): points (n, 3) m inside the blade, or, with margin (m) > 0, inside the
+        blade grown by the margin (every point within the margin of the blade is)."""
         p, n = self.world_planes(tip_position, rotation)
         g = np.einsum("kj,nj->nk", n, np.asarray(points, float)) - np.einsum("kj,kj->k", n, p)
-        return np.all(g < 0, axis=1)
+        return np.all(g < margin, axis=1)
 
 
 def quaternion_to_matrix(q, tol=1e-6):

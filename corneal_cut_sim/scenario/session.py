@@ -53,13 +53,15 @@ class CuttingSession:
         self.rotation = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])  # +x down
         pts, nrm = self.keratome.world_planes(self.tip, self.rotation)
         fixed = [("limbus", "xyz")] + ([("symmetry", "y")] if cfg.half else [])
-        # the blade meets the incision band through embedded points, the rest through nodes
-        band_nodes = np.unique(self.mesh.elems[self.mesh.elem_sets["incision"]])
+        # the blade cuts the incision band through cut points on its mid-plane (seeded when it
+        # reaches the tissue), and meets the rest through the nodes
+        band = self.mesh.elem_sets["incision"]
+        band_nodes = np.unique(self.mesh.elems[band])
         self.mesh.node_sets["outside_incision"] = np.setdiff1d(np.arange(self.mesh.n_nodes),
                                                                band_nodes)
         loads = Loads(pressures=[("posterior", cfg.iop_pa)], fixed=fixed,
-                      contact_set="outside_incision", contact_elem_set="incision",
-                      contact_points_per_edge=cfg.contact_points, friction=cfg.friction,
+                      contact_set="outside_incision", cut_elem_set="incision",
+                      cut_layer_set="posterior", friction=cfg.friction,
                       bodies=[RigidBody(list(zip(pts, nrm)), (0.0, 0.0, 0.0), self.tip,
                                         cutting_planes=self.keratome.cutting_planes)],
                       load_amplitude=(np.array([0.0, 1e-3]), np.array([0.0, 1.0])))
@@ -70,6 +72,11 @@ class CuttingSession:
         self._t0 = self.solver.time
         self._initial = self.solver.snapshot()
         self._initial_pose = (self.tip.copy(), self.rotation.copy())
+        self._band_nodes = band_nodes
+        xb = self.mesh.nodes[self.mesh.elems[band]]
+        #: the blade grown by this much (m) contains a node of any band element it has entered
+        self._seed_margin = float(np.linalg.norm(xb.max(axis=1) - xb.min(axis=1), axis=1).max())
+        self._seeded_rotation = None
         self._anterior = self.mesh.facet_sets["anterior"]
         self._anterior_tris = quads_to_triangles(self.mesh.facet_nodes("anterior"))
 
@@ -83,6 +90,7 @@ class CuttingSession:
         """Back to the pressurised initial state, blade parked, t = 0."""
         self.solver.restore(self._initial)
         self.tip, self.rotation = (a.copy() for a in self._initial_pose)
+        self._seeded_rotation = None
 
     def blade_inside(self, tip, rotation):
         """True if the blade at this pose contains a live tissue node (a jump into the tissue)."""
@@ -117,6 +125,7 @@ class CuttingSession:
         if not dt > 0:
             raise FEInputError(f"time {t:.9g} s is not after the model time {self.time:.9g} s")
         velocity = (tip - self.tip) / dt
+        self._seed_cut(tip, rotation)
         pts, nrm = self.keratome.world_planes(self.tip, rotation)
         self.solver.set_body_motion(0, pts, nrm, self.tip, velocity)
         impulse0, t_start = self.solver.body_impulse[0].copy(), self.solver.time
@@ -124,6 +133,29 @@ class CuttingSession:
         self.tip, self.rotation = tip, rotation
         return self._whole_eye((self.solver.body_impulse[0] - impulse0)
                                / (self.solver.time - t_start))
+
+    def _seed_cut(self, tip, rotation):
+        """Seed the cut points on the blade's mid-plane (through the tip, spanned by the blade
+        frame's x and y) once the blade at this pose, grown by an element's size, reaches a
+        node of the incision band: the pose then gives the plane. Seeded again if the blade
+        turns before its edges have engaged a point."""
+        s = self.solver
+        if not self.model.has_cut or (self._seeded_rotation is not None
+                                      and np.array_equal(rotation, self._seeded_rotation)):
+            return
+        if np.any(s.cpt_gmax > 0.0) or np.any(s.cpt_cut):
+            return  # the cut has begun in its plane
+        near = self.keratome.contains(s.x[self._band_nodes], tip, rotation, self._seed_margin)
+        if near.any():
+            s.seed_cut_plane(tip, rotation[:, 0], rotation[:, 1])
+            self._seeded_rotation = rotation.copy()
+
+    @property
+    def cut_points(self):
+        """Positions (np, 3) m of the cut points now, and whether each is cut (np,) bool."""
+        s = self.solver
+        pos = np.einsum("pa,pai->pi", s.cpt_n, s.x[self.mesh.elems[s.cpt_elem]])
+        return pos, s.cpt_cut.astype(bool)
 
     # -- state ----------------------------------------------------------------------------
     def wrench(self):
@@ -146,7 +178,7 @@ class CuttingSession:
 
     @property
     def breached(self):
-        """True once the tissue has failed somewhere (the puncture; see kernels)."""
+        """True once the posterior layer has been punctured (Eq. 4; kernels.check_breach)."""
         from corneal_cut_sim.fe.kernels import CK_BREACHED
         return bool(self.solver.clock[CK_BREACHED] > 0.0)
 
@@ -176,8 +208,7 @@ class CuttingSession:
 
     def cut_triangles(self):
         """The faces of the cut elements as triangles over the current node positions, (nt, 3):
-        the deleted ones and those with some of their embedded points cut (damage > 0; a
-        0.15 mm blade rarely cuts every point of a 0.5 mm element, so few are ever deleted)."""
+        the deleted ones and those with some of their cut points cut (damage > 0)."""
         dead = np.flatnonzero((self.solver.alive == 0) | (self.solver.dmg > 0.0))
         quads = self.mesh.elems[dead][:, FACES].reshape(-1, 4)
         return quads_to_triangles(quads)

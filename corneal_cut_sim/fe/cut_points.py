@@ -1,0 +1,139 @@
+"""Cut points: material points seeded on the blade's mid-plane inside the tissue, where the
+blade's edges cut (the cohesive law per unit area of kernels.add_embedded_contact).
+
+The plane is the blade's at the moment it meets the tissue: through ``origin`` (m), spanned by
+the unit vectors e_a (the insertion direction) and e_b (the width). The points lie on a
+jittered square grid of spacing s (the cut law's, not the element size): point (i, j, +-) at
+a = (i + 1/2 + u_ij) s, b = +-(j + 1/2 + w_ij) s, u, w in [-0.4, 0.4] a reproducible hash of
+(i, j), so that an edge never meets a whole row at once. The grid is mirror-symmetric about
+b = 0 and no point lies on it: a half model (y >= 0) keeps exactly the y > 0 points of the
+whole eye. Each point stands for the area s^2 of the cut surface. A point belongs to the
+element (of the cut element set, live) that contains it in the current configuration; it then
+moves with that element (its shape-function values are fixed).
+"""
+from typing import NamedTuple
+
+import numpy as np
+
+from corneal_cut_sim.fe.hex8 import XI
+
+
+class CutPoints(NamedTuple):
+    """elem (np,) element of each point; n (np, 8) its shape-function values; gated (np,)
+    uint8, 1 for a point of the posterior layer (cut only after the puncture); node_k (nn,)
+    N/m the contact stiffness each node can see through the points; npts (ne,) the points on
+    each element's section (its damage is the cut fraction of them)."""
+
+    elem: np.ndarray
+    n: np.ndarray
+    gated: np.ndarray
+    node_k: np.ndarray
+    npts: np.ndarray
+
+
+def empty_cut_points(n_nodes, n_elems):
+    """No points (before the blade meets the tissue)."""
+    return CutPoints(np.zeros(0, np.int64), np.zeros((0, 8)), np.zeros(0, np.uint8),
+                     np.zeros(n_nodes), np.zeros(n_elems, np.int64))
+
+
+def _jitter(i, j, salt):
+    """Reproducible uniform values in [-0.4, 0.4] from integer grid indices (splitmix64)."""
+    z = (i.astype(np.uint64) * np.uint64(0x9E3779B97F4A7C15)
+         ^ (j.astype(np.uint64) + np.uint64(salt)) * np.uint64(0xBF58476D1CE4E5B9))
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    z = z ^ (z >> np.uint64(31))
+    return 0.8 * (z >> np.uint64(11)).astype(np.float64) / float(1 << 53) - 0.4
+
+
+def shape_values(xi):
+    """Trilinear shape functions (k, 8) at natural coordinates xi (k, 3)."""
+    t = 1.0 + XI[None, :, :] * xi[:, None, :]
+    return 0.125 * t[..., 0] * t[..., 1] * t[..., 2]
+
+
+def natural_coordinates(xe, p, iters=25):
+    """Natural coordinates (k, 3) of points p (k, 3) m in the hex8 of nodes xe (8, 3) m
+    (Newton on the trilinear map, from the centre)."""
+    xi = np.zeros_like(p)
+    for _ in range(iters):
+        t = 1.0 + XI[None, :, :] * xi[:, None, :]  # (k, 8, 3)
+        n = 0.125 * t[..., 0] * t[..., 1] * t[..., 2]
+        dn = np.stack([0.125 * XI[None, :, 0] * t[..., 1] * t[..., 2],
+                       0.125 * XI[None, :, 1] * t[..., 0] * t[..., 2],
+                       0.125 * XI[None, :, 2] * t[..., 0] * t[..., 1]], axis=-1)  # (k, 8, 3)
+        r = n @ xe - p
+        jac = np.einsum("kai,aj->kji", dn, xe)  # dx_j / dxi_i
+        step = np.linalg.solve(jac, r[..., None])[..., 0]
+        xi -= step
+        if np.abs(step).max() < 1e-12:
+            break
+    return xi
+
+
+def seed_cut_points(x, conn, elems, alive, origin, e_a, e_b, spacing, k_point,
+                    layer_depth=None, layer_m=0.0):
+    """The cut points of a plane (:class:`CutPoints`).
+
+    x (nn, 3) m current node positions; conn (ne, 8); elems: the elements that can be cut;
+    alive (ne,); origin (3,) m, e_a, e_b (3,) orthonormal: the plane; spacing s (m); k_point
+    N/m the penalty stiffness of one point; layer_depth: a function of points (k, 3) m (current
+    configuration) -> their depth (k,) m above the posterior surface, with layer_m (m) the
+    posterior layer's thickness (its points are gated), or None.
+    """
+    origin, e_a, e_b = (np.asarray(a, float) for a in (origin, e_a, e_b))
+    normal = np.cross(e_a, e_b)
+    nn, ne = x.shape[0], conn.shape[0]
+    out_e, out_n, out_key = [], [], []
+    for e in np.asarray(elems, np.int64):
+        if alive[e] == 0:
+            continue
+        xe = x[conn[e]]
+        side = (xe - origin) @ normal
+        if side.min() > 0.0 or side.max() < 0.0:
+            continue  # the plane misses this element
+        a, b = (xe - origin) @ e_a, (xe - origin) @ e_b
+        i = np.arange(int(np.floor(a.min() / spacing)) - 1, int(np.ceil(a.max() / spacing)) + 1)
+        jb = np.arange(0, int(np.ceil(np.abs(b).max() / spacing)) + 1)
+        ii, jj = (g.ravel() for g in np.meshgrid(i, jb, indexing="ij"))
+        ca = (ii + 0.5 + _jitter(ii, jj, 1)) * spacing
+        cb = (jj + 0.5 + _jitter(ii, jj, 2)) * spacing
+        ii, jj = np.concatenate([ii, ii]), np.concatenate([jj, -1 - jj])
+        ca, cb = np.concatenate([ca, ca]), np.concatenate([cb, -cb])
+        inb = ((ca >= a.min()) & (ca <= a.max()) & (cb >= b.min()) & (cb <= b.max()))
+        if not inb.any():
+            continue
+        ii, jj, ca, cb = ii[inb], jj[inb], ca[inb], cb[inb]
+        p = origin + ca[:, None] * e_a + cb[:, None] * e_b
+        xi = natural_coordinates(xe, p)
+        inside = np.all(np.abs(xi) <= 1.0 + 1e-10, axis=1)
+        out_e.append(np.full(inside.sum(), e))
+        out_n.append(shape_values(np.clip(xi[inside], -1.0, 1.0)))
+        out_key.append(np.column_stack([ii[inside], jj[inside]]))
+    if not out_e:
+        return empty_cut_points(nn, ne)
+    elem, n, key = np.concatenate(out_e), np.concatenate(out_n), np.concatenate(out_key)
+    _, first = np.unique(key, axis=0, return_index=True)  # a point on a shared face: once
+    first = np.sort(first)
+    elem, n = elem[first], np.ascontiguousarray(n[first])
+    gated = np.zeros(elem.size, np.uint8)
+    if layer_depth is not None and layer_m > 0.0:
+        pos = np.einsum("pa,pai->pi", n, x[conn[elem]])
+        gated[layer_depth(pos) < layer_m] = 1
+    node_k = np.zeros(nn)
+    np.add.at(node_k, conn[elem], k_point * n)
+    return CutPoints(elem, n, gated, node_k, np.bincount(elem, minlength=ne).astype(np.int64))
+
+
+def depth_above(x, quads):
+    """A function of points p (k, 3) m -> their distance (k,) m to the surface of quad facets
+    quads (nf, 4) node ids at node positions x (nn, 3): to the plane of the nearest facet."""
+    c = x[quads].mean(axis=1)
+    nrm = np.cross(x[quads[:, 2]] - x[quads[:, 0]], x[quads[:, 3]] - x[quads[:, 1]])
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+
+    def depth(p):
+        near = np.argmin(((p[:, None, :] - c[None]) ** 2).sum(-1), axis=1)
+        return np.abs(((p - c[near]) * nrm[near]).sum(-1))
+    return depth
