@@ -63,18 +63,21 @@ def test_no_force_before_contact(driven):
 
 
 def test_puncture_peak_then_drop_then_cutting_force(driven):
+    """The edges cut from first contact (the force rises as they cross the thickness), the
+    posterior layer's puncture makes the peak P near one thickness of travel, the force drops
+    (measured 15 % on the half model) and then stays on the Q-R plateau."""
     x, force, *_ = driven
-    early = x < 0.8
+    early = x < 1.3
     i_p = int(np.argmax(np.where(early, force, -np.inf)))
     peak = force[i_p]
-    assert 0.1 < peak < 0.5 and 0.1 < x[i_p] < 0.6  # indentation to the puncture
+    assert 0.1 < peak < 0.5 and 0.6 < x[i_p] < 1.3  # cutting, then the posterior layer
+    assert np.all(np.diff(force[(x > 0.05) & (x < 0.5)]) > -0.005)  # rising while it cuts in
     after = (x > x[i_p]) & (x < x[i_p] + 0.3)
     q = float(np.min(force[after]))
-    assert q < 0.5 * peak  # the puncture drop (the model drops ~90 %)
+    assert 0.6 * peak < q < 0.97 * peak  # the puncture drop
     i_q = int(np.flatnonzero(after)[np.argmin(force[after])])
-    cutting = force[i_q:]
-    assert np.mean(cutting) > 0.05 and np.all(cutting > 0)  # the edges keep cutting
-    assert cutting[-1] > q + 0.1  # the engaged edge grows towards full width (1.6 mm)
+    plateau = force[i_q:]
+    assert np.all(np.abs(plateau - plateau.mean()) < 0.15 * plateau.mean())  # flat Q-R
 
 
 def test_png_written(driven):
