@@ -3,7 +3,7 @@
 ModelArrays: read-only, built once by :func:`model.build_model`. State: updated in place by the
 stepper, allocated once per reset by :class:`solver.ExplicitSolver`. Controls: the solver's
 settings and the target of one :func:`stepper.advance` call. Shapes as in :mod:`kernels`
-(np embedded contact points, nc contact nodes, nb rigid bodies, npl their planes, nbc
+(np cut points, nc contact nodes, nb rigid bodies, npl their planes, nbc
 prescribed dofs).
 """
 from typing import NamedTuple

@@ -20,7 +20,7 @@ class RigidBody:
 
     planes: list of (point m, unit outward normal) at t = 0; velocity (3,) m/s; reference (3,) m,
     the point (moving with the body) about which its moment is reported. cutting_planes: indices
-    of the planes that are cutting edges (they cut embedded contact points, see Loads).
+    of the planes that are cutting edges (they cut the cut points, see Loads).
     """
 
     planes: list

@@ -3,7 +3,7 @@
 :func:`advance` takes the three bundles of :mod:`bundles` (m: ModelArrays, d: State, c:
 Controls) and runs the phases of a step, each a small function of them, in order:
 forces (element kernel, f_int^n) -> failure (deletion, Eq. 4; assembly of f_int) -> external
-loads (nodal loads, follower pressure) -> contact (rigid bodies with friction, embedded points
+loads (nodal loads, follower pressure) -> contact (rigid bodies with friction, cut points
 and their cutting) -> stable step (dt^{n+1/2} from the current tangent stiffness) ->
 integration (velocity with mass-proportional damping alpha, fixed or adaptive dynamic
 relaxation by Underwood's Rayleigh quotient) -> boundary conditions (prescribed dofs,
