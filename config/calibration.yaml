@@ -1,1 +1,7 @@
-# A and G_c fitted by `corneal-cut-sim calibrate` go here (none yet for the cut law per unit area).
+# Fitted by `corneal-cut-sim calibrate --mesh realtime` on 2026-12-15, 2 mm/s at 15 and 18 mmHg: G_c on the paper's cutting forces 0.211 / 0.281 N, then A on its drop 0.123 (the mean over the two IOPs) and peak ratio 1.24 (corneal_cut_sim/calibration.py).
+cutting_toughness_j_m2: 148.4146139469068  # G_c at P0; cutting force rms error 0.0003 N
+failure_stress_pa: 500213.22570549324  # A at P0; peak rms error 0.0010 N
+# The fitted IOP law, empirical (the model's own IOP effect is far smaller, docs/model.md): G_c and A x (P / P0)^k; exponents 0 (validate --physical-only) switch it off.
+iop_reference_pa: 1999.835811225  # P0 = 15 mmHg
+iop_exponent_toughness: 1.594765852224181  # k_G
+iop_exponent_strength: 1.123140676528298  # k_A

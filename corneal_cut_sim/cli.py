@@ -124,9 +124,10 @@ def cmd_node(args):
     return node_main(["corneal-cut-sim node", "--ros-args", *args.ros_args])
 
 
-def _scenario_config(args, **overrides):
-    from corneal_cut_sim.config import load_insertion_config
-    return load_insertion_config(args.config, mesh=args.mesh, **overrides)
+def _scenario_config(args, overrides=None):
+    """The scenario of --config and --mesh; overrides: {dotted InsertionConfig field: SI}."""
+    from corneal_cut_sim.config import build_config
+    return build_config(args.config, {"mesh": args.mesh, **(overrides or {})})
 
 
 def cmd_validate(args):
@@ -136,8 +137,9 @@ def cmd_validate(args):
     from corneal_cut_sim.figures import plot_validation
     from corneal_cut_sim.recording import claim_cli_output
     from corneal_cut_sim.scenario.trace import write_csv
+    from corneal_cut_sim.scenario.iop_law import PHYSICAL_ONLY, iop_law_words
     from corneal_cut_sim.units import condition_label, mmhg_to_pa, pa_to_mmhg
-    cfg = _scenario_config(args)
+    cfg = _scenario_config(args, PHYSICAL_ONLY if args.physical_only else None)
     conditions = V.grid(tuple(args.velocities_mm_s), tuple(args.iops_mmhg))
     for v, p in conditions:
         if not (v > 0 and 0 <= p <= mmhg_to_pa(60.0)):
@@ -170,7 +172,8 @@ def cmd_validate(args):
             table += checks
             header = (f"Mesh `{cfg.mesh}`{' (half model)' if cfg.half else ''}, failure stress "
                       f"A = {cfg.material.failure_stress_pa / 1e6:.4g} MPa, cutting toughness "
-                      f"G_c = {cfg.material.cutting_toughness_j_m2:.4g} J/m^2, mass scaling "
+                      f"G_c = {cfg.material.cutting_toughness_j_m2:.4g} J/m^2, "
+                      f"{iop_law_words(cfg.material)}, mass scaling "
                       f"{cfg.mass_scale_factor:g}, {len(results)} runs.")
             V.write_outputs(args.out, table, feats, header)
             for absc in ("insertion", "time"):
@@ -205,6 +208,7 @@ def cmd_calibrate(args):
     from corneal_cut_sim.calibration import calibrate, write_calibration
     from corneal_cut_sim.config import CALIBRATION_FILE, config_dir
     from corneal_cut_sim.recording import claim_cli_output
+    from corneal_cut_sim.units import pa_to_mmhg
     cfg = _scenario_config(args)
     recordings = _run_recordings(args)  # rerun missing: stop here
     if args.out:
@@ -213,7 +217,7 @@ def cmd_calibrate(args):
         out = outputs.claim_file(os.path.join(config_dir(), CALIBRATION_FILE), replace=True)
     claim_cli_output(args, per_run=True)
     try:
-        with progress.stage("calibrate: A, then G_c (two insertions per evaluation)"):
+        with progress.stage("calibrate: G_c, then A (one insertion per IOP per evaluation)"):
             result = calibrate(cfg, max_evaluations=args.max_evaluations, log=progress.write,
                                recordings=recordings)
         with outputs.writing(out):
@@ -221,9 +225,12 @@ def cmd_calibrate(args):
     finally:
         if recordings is not None:
             recordings.close()  # what was recorded up to a failure is kept
-    print(f"A = {result['failure_stress_pa'] / 1e6:.4f} MPa (rms peak error "
-          f"{result['rms_peak_error_n']:.4f} N), G_c = {result['cutting_toughness_j_m2']:.4g} "
-          f"J/m^2 (rms cutting-force error {result['rms_error_n']:.4f} N); wrote {path}")
+    print(f"G_c = {result['cutting_toughness_j_m2']:.4g} J/m^2 (rms cutting-force error "
+          f"{result['rms_error_n']:.4f} N), A = {result['failure_stress_pa'] / 1e6:.4f} MPa "
+          f"(rms peak error {result['rms_peak_error_n']:.4f} N) at "
+          f"{pa_to_mmhg(result['iop_reference_pa']):g} mmHg; IOP law exponents k_G = "
+          f"{result['iop_exponent_toughness']:.4g}, k_A = {result['iop_exponent_strength']:.4g}; "
+          f"wrote {path}")
     if recordings is not None:
         recordings.finish()  # last: a failed recording loses no other output
     return 0
@@ -328,15 +335,21 @@ def build_parser():
                     help="comma-separated blade speeds (mm/s)")
     va.add_argument("--iops-mmhg", type=number_list(), default="15,16,17,18",
                     help="comma-separated IOPs (mmHg)")
+    va.add_argument("--physical-only", action="store_true",
+                    help="switch the fitted IOP law off (its exponents 0): the model's own IOP "
+                         "effect only")
     va.add_argument("--checks", action="store_true",
                     help="also: mass scaling halved and the refined mesh at 2 mm/s, 15 mmHg")
     add_rerun_args(va, per_run=True)
     va.set_defaults(func=cmd_validate)
     ca = sub.add_parser("calibrate",
-                        help="fit A and the cutting toughness on the paper's 2 mm/s values",
-                        description="Fits the failure stress A on the peaks the paper's 2 mm/s "
-                        "cutting force and drop imply, then the cutting toughness G_c on its "
-                        "cutting forces (two insertions per evaluation). Without --out it "
+                        help="fit the cutting toughness, A and the IOP law on the paper's "
+                        "2 mm/s values",
+                        description="Fits the cutting toughness G_c on the paper's 2 mm/s "
+                        "cutting forces at 15 and 18 mmHg, then the failure stress A on its drop "
+                        "(read as the mean over the two) and peak ratio; the two values of each "
+                        "give the fitted IOP law's exponent (one insertion per IOP per "
+                        "evaluation). Without --out it "
                         "replaces the bundled config/calibration.yaml, which simulate, validate "
                         "and the node read.")
     mesh_option(ca)
@@ -345,7 +358,7 @@ def build_parser():
                     help="calibration YAML, must not exist (default: replace the bundled "
                          "config/calibration.yaml)")
     ca.add_argument("--max-evaluations", type=int, default=8,
-                    help="model evaluations per strength (2 runs each)")
+                    help="model evaluations per stage (G_c, A; 2 runs each)")
     add_rerun_args(ca, per_run=True)
     ca.set_defaults(func=cmd_calibrate)
     n = sub.add_parser("node", help="run the rclpy cutting node (same as the cutting_node script)",

@@ -4,7 +4,8 @@ Layers, each over the one before:
 
 1. library defaults: ``InsertionConfig()``;
 2. the material file, config/cornea_material.yaml (the ``material`` section);
-3. the calibration file, config/calibration.yaml (A and G_c fitted by ``calibrate``);
+3. the calibration file, config/calibration.yaml (A, G_c and the IOP law fitted by
+   ``calibrate``);
 4. a scenario file (``--config``): any InsertionConfig field, sections ``material``,
    ``geometry``, ``keratome`` as mappings;
 5. overrides from the command line or the node's parameters (dotted field names, SI).
@@ -28,8 +29,9 @@ from corneal_cut_sim.scenario.insertion import InsertionConfig
 
 MATERIAL_FILE = "cornea_material.yaml"
 CALIBRATION_FILE = "calibration.yaml"
-#: the material keys calibration.yaml may hold
-CALIBRATED_KEYS = ("failure_stress_pa", "cutting_toughness_j_m2")
+#: the material keys calibration.yaml may hold: the strengths and the fitted IOP law
+CALIBRATED_KEYS = ("failure_stress_pa", "cutting_toughness_j_m2", "iop_reference_pa",
+                   "iop_exponent_toughness", "iop_exponent_strength")
 LIBRARY = "library defaults"
 
 
@@ -133,8 +135,9 @@ def _nested(flat):
 
 
 def calibrated_strengths(path=None):
-    """{'failure_stress_pa': A (Pa), 'cutting_toughness_j_m2': G_c (J/m^2)} that config/calibration.yaml
-    (or `path`) sets; {} if there is no such file. ConfigError for a malformed file."""
+    """{material key: value} of :data:`CALIBRATED_KEYS` (A Pa, G_c J/m^2, the IOP law's P0 Pa
+    and exponents) that config/calibration.yaml (or `path`) sets; {} if there is no such file.
+    ConfigError for a malformed file."""
     path = Path(path) if path is not None else config_dir() / CALIBRATION_FILE
     if not path.exists():
         return {}

@@ -163,6 +163,12 @@ PARAMETERS = {p.name: p for p in (
              "peak", "m", (1e-7, 0.01)),
     _physics("material.puncture_layer_m", "thickness of the posterior layer cut only after "
              "its puncture at A; 0 = none", "m", (0.0, 0.01)),
+    _physics("material.iop_reference_pa", "reference IOP P0 of the fitted IOP law: G_c and A "
+             "x (P / P0)^k", "Pa", (0.0, 1e5)),
+    _physics("material.iop_exponent_toughness", "exponent k of the fitted IOP law on G_c; "
+             "0 = none (physics only)", "-", (0.0, 20.0)),
+    _physics("material.iop_exponent_strength", "exponent k of the fitted IOP law on A; "
+             "0 = none (physics only)", "-", (0.0, 20.0)),
     _physics("material.fracture_energy_j_m2", "crack-band fracture energy; 0 = instant Eq. 4 "
              "deletion", "J/m^2", (0.0, 1e4)),
     _physics("geometry.radius_m", "radius of curvature of the corneal dome", "m", (1e-3, 0.1)),

@@ -259,11 +259,13 @@ def test_calibrate_writes_a_new_out_and_its_log(tmp_path, capsys, monkeypatch):
         log("A = 1.0000 MPa: residuals [0.0] N")
         return {"failure_stress_pa": 1.5e6, "cutting_toughness_j_m2": 250.0, "rms_peak_error_n": 0.01,
                 "rms_error_n": 0.02, "conditions": [(2e-3, 2000.0, 0.1)],
-                "peak_evaluations": [1], "evaluations": [1, 2]}
+                "iop_reference_pa": 2000.0, "iop_exponent_toughness": 1.5,
+                "iop_exponent_strength": 0.5, "peak_evaluations": [1], "evaluations": [1, 2]}
     monkeypatch.setattr(calibration, "calibrate", fit)
     out = tmp_path / "fits" / "cal.yaml"
     assert cli.main(["calibrate", "--out", str(out)]) == 0
-    assert yaml.safe_load(out.read_text()) == {"failure_stress_pa": 1.5e6,
-                                               "cutting_toughness_j_m2": 250.0}
+    assert yaml.safe_load(out.read_text()) == {
+        "failure_stress_pa": 1.5e6, "cutting_toughness_j_m2": 250.0, "iop_reference_pa": 2000.0,
+        "iop_exponent_toughness": 1.5, "iop_exponent_strength": 0.5}
     text = capsys.readouterr().out
     assert "A = 1.0000 MPa: residuals" in text and f"wrote {out}" in text

@@ -109,11 +109,14 @@ def test_layers_in_order(tmp_path):
 def test_bundled_scenario_takes_the_calibrated_strengths():
     cfg = load_insertion_config()
     fitted = calibrated_strengths()
-    assert set(fitted) <= {"failure_stress_pa", "cutting_toughness_j_m2"}
+    assert set(fitted) <= {"failure_stress_pa", "cutting_toughness_j_m2", "iop_reference_pa",
+                           "iop_exponent_toughness", "iop_exponent_strength"}
     strengths = {"failure_stress_pa": load_material().failure_stress_pa,
                  "cutting_toughness_j_m2": load_material().cutting_toughness_j_m2, **fitted}
     assert cfg.material.failure_stress_pa == strengths["failure_stress_pa"]
     assert cfg.material.cutting_toughness_j_m2 == strengths["cutting_toughness_j_m2"]
+    for key in ("iop_reference_pa", "iop_exponent_toughness", "iop_exponent_strength"):
+        assert getattr(cfg.material, key) == fitted.get(key, 0.0), key  # the fitted IOP law
     assert cfg.material.a_pa == 0.22e6 and cfg.material.cut_spacing_m == 3.0e-5
     # a whole section as a dataclass override replaces the layers below for that section
     lib = InsertionConfig().material

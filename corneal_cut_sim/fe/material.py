@@ -68,6 +68,12 @@ class CorneaMaterial:
     is punctured, when the von Mises stress of a posterior element of the cut region reaches A
     (Eq. 4); 0 = no such layer. The defaults are the library's; the scenario's values come
     from the config files (corneal_cut_sim.config).
+
+    The fitted IOP law (empirical, not physics; the FE core never reads it): at an IOP P the
+    scenario cuts with G_c (P / P0)^k_G and punctures at A (P / P0)^k_A, P0 =
+    iop_reference_pa (Pa), k_G = iop_exponent_toughness, k_A = iop_exponent_strength (-).
+    An exponent of 0 leaves its strength as it is (the defaults: no law);
+    corneal_cut_sim.scenario.iop_law applies it, once, where the session builds its model.
     """
 
     a_pa: float = 0.22e6
@@ -82,6 +88,9 @@ class CorneaMaterial:
     cut_rise_m: float = 3.0e-5
     cut_release_m: float = 1.0e-4
     puncture_layer_m: float = 0.0
+    iop_reference_pa: float = 0.0
+    iop_exponent_toughness: float = 0.0
+    iop_exponent_strength: float = 0.0
     visco_g: float = 0.0
     visco_tau_s: float = 0.0
 
@@ -110,6 +119,14 @@ class CorneaMaterial:
                 rel = "> 0" if low is not None else ">= 0"
                 raise FEInputError(f"material constant {name} must be a length {rel} (m), "
                                    f"got {r!r}")
+        for name in ("iop_reference_pa", "iop_exponent_toughness", "iop_exponent_strength"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v)):
+                raise FEInputError(f"material constant {name} must be a finite number, got {v!r}")
+        if (self.iop_exponent_toughness or self.iop_exponent_strength) \
+                and not self.iop_reference_pa > 0:
+            raise FEInputError("material constant iop_reference_pa must be > 0 (Pa) when an IOP "
+                               f"exponent is set, got {self.iop_reference_pa!r}")
         if not (isinstance(self.poisson, (int, float)) and -1.0 < self.poisson < 0.5):
             raise FEInputError(f"material poisson must lie in (-1, 0.5), got {self.poisson!r}")
         if self.equivalent_strain not in KAPPA:
