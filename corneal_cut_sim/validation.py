@@ -173,9 +173,9 @@ def write_outputs(out_dir, table, features, header):
 
 
 #: the scenario issue's checks: halving the mass scaling moves the cutting force < 2 %; the
-#: realtime preset stays within 10 % of the refined mesh on cutting force and peak
+#: realtime preset stays within 5 % of the refined mesh on cutting force and peak
 MASS_SCALING_TOL = 0.02
-MESH_TOL = 0.10
+MESH_TOL = 0.05
 
 
 def sensitivity_checks(base_cfg, velocity_m_s=2e-3, iop_pa=None, refined_mesh="refined",

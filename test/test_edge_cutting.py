@@ -47,21 +47,24 @@ def _plate(h, spacing=3e-5, gc=GC, layer=0.0, fail=np.inf):
     return s, tip0
 
 
-def _insert(s, travel, velocity=V):
-    """Move the blade at `velocity` (m/s, along the insertion -z) over `travel` m; the mean
-    axial force (N) of each 5 ms sample."""
-    out = []
+def _insert_steps(s, travel, velocity=V, sample=SAMPLE):
+    """Move the blade at `velocity` (m/s, along the insertion -z) over `travel` m, yielding the
+    mean axial force (N) of each sample (default 5 ms) as it is reached."""
     t0 = s.time
     lo, hi = s.model.body_ptr[0], s.model.body_ptr[1]
     shift = s.body_v[0] * t0  # where the blade is now
     s.set_body_motion(0, s.plane_p[lo:hi] + shift, s.plane_n[lo:hi],
                       s.body_ref[0] + shift, (0.0, 0.0, -velocity))
     imp = s.body_impulse[0, 2]
-    for k in range(1, int(round(abs(travel / velocity) / SAMPLE)) + 1):
-        s.advance_to(t0 + k * SAMPLE)
-        out.append((s.body_impulse[0, 2] - imp) / SAMPLE * np.sign(velocity))
+    for k in range(1, int(round(abs(travel / velocity) / sample)) + 1):
+        s.advance_to(t0 + k * sample)
+        yield (s.body_impulse[0, 2] - imp) / sample * np.sign(velocity)
         imp = s.body_impulse[0, 2]
-    return np.array(out)
+
+
+def _insert(s, travel, velocity=V):
+    """:func:`_insert_steps` to the end: the mean axial force (N) of each 5 ms sample."""
+    return np.array(list(_insert_steps(s, travel, velocity)))
 
 
 PASS_M = ABOVE + K.full_width_at_m + T + 0.4e-3  # through the plate and past full width
@@ -270,17 +273,64 @@ def test_posterior_layer_is_cut_only_after_its_puncture():
     assert f_gated[-1] > 1.2 * f[-1]
 
 
-def test_breach_is_the_posterior_elements_stress_at_A():
-    sig = np.zeros(10)
+def test_breach_is_the_layer_load_at_A_t_squared():
+    """check_breach flags the puncture once the layer's load reaches the model's breach force,
+    and keeps it; the model's breach force is A t_L^2, half of it on a half model."""
     clock = np.zeros(N_CK)
-    check_breach(sig, np.array([2, 3]), 1e6, clock)
+    check_breach(0.0299, 0.03, clock)
     assert clock[CK_BREACHED] == 0.0
-    sig[5] = 2e6  # not a posterior element
-    check_breach(sig, np.array([2, 3]), 1e6, clock)
-    assert clock[CK_BREACHED] == 0.0
-    sig[3] = 1e6
-    check_breach(sig, np.array([2, 3]), 1e6, clock)
+    check_breach(0.03, 0.03, clock)
     assert clock[CK_BREACHED] == 1.0
+    check_breach(0.0, 0.03, clock)
+    assert clock[CK_BREACHED] == 1.0
+    for half, share in ((False, 1.0), (True, 0.5)):
+        mesh = box_mesh(2, 2, 2, (1e-3, 1e-3, 1e-3))
+        mesh.elem_sets = {"all": np.arange(mesh.n_elems)}
+        mesh.node_sets["none"] = np.zeros(0, np.int64)
+        mat = CorneaMaterial(failure_stress_pa=2e7, cutting_toughness_j_m2=GC,
+                             puncture_layer_m=4e-5)
+        m = build_model(mesh, mat, Loads(contact_set="none", cut_elem_set="all",
+                                         cut_layer_set="z0", cut_mirror_half=half))
+        assert m.breach_force == pytest.approx(share * 2e7 * 4e-5 ** 2, rel=1e-12)
+
+
+def _layer_load(s):
+    """The blade's load (N) on the intact posterior layer now: the sum of the normal penalty
+    forces on its points inside the blade (what add_embedded_contact sums for the breach)."""
+    lo, hi = s.model.body_ptr[0], s.model.body_ptr[1]
+    shift = s.body_v[0] * s.time
+    g_pts = (s.cpt_gated == 1) & (s.cpt_cut == 0)
+    pos = np.einsum("pa,pai->pi", s.cpt_n[g_pts], s.x[s.model.conn[s.cpt_elem[g_pts]]])
+    g = pos @ s.plane_n[lo:hi].T - np.einsum("kj,kj->k", s.plane_n[lo:hi],
+                                             s.plane_p[lo:hi] + shift)
+    inside = np.all(g < 0.0, axis=1)
+    return float(s.model.cut_k * (-g.max(axis=1)[inside]).sum())
+
+
+def test_puncture_is_at_the_layer_load_a_t2_on_any_mesh():
+    """The posterior layer of the plate (0.05 mm, A t_L^2 = 0.05 N) is punctured when the
+    blade's load on it reaches A t_L^2, on element sizes 0.5 and 0.25 mm and point spacings
+    0.03 and 0.015 mm (the load, summed from the points' penetrations, sampled every 0.1 ms
+    as the blade reaches the layer, within 10 % of it just before the puncture), while the
+    largest von Mises stress of the posterior elements at that moment differs by more than
+    30 % between the two element sizes: the reason A is not read on it."""
+    layer, load = 0.05e-3, 0.05
+    sig = {}
+    for h, sp in ((0.5e-3, 3e-5), (0.25e-3, 3e-5), (0.5e-3, 1.5e-5)):
+        s, _ = _plate(h, spacing=sp, layer=layer, fail=load / layer ** 2)
+        post = np.intersect1d(s.model.mesh.facet_sets["z0"][:, 0], s.model.cut_elems)
+        _insert(s, ABOVE + T - layer - 0.1e-3)  # up to 0.1 mm above the layer, untouched
+        assert s.clock[CK_BREACHED] == 0.0 and _layer_load(s) == 0.0
+        before = 0.0
+        for _ in _insert_steps(s, 0.3e-3, sample=1e-4):
+            if s.clock[CK_BREACHED] == 1.0:
+                break
+            before, sig[(h, sp)] = _layer_load(s), s.sig_vm[post].max()
+        print(f"h, s = {(h, sp)}: layer load before the puncture {before:.4f} N, posterior "
+              f"element stress {sig[(h, sp)] / 1e6:.3f} MPa")
+        assert s.clock[CK_BREACHED] == 1.0, (h, sp)
+        assert 0.9 * load <= before < 1.01 * load, (h, sp)  # read a step after the kernel
+    assert sig[(0.25e-3, 3e-5)] / sig[(0.5e-3, 3e-5)] > 1.3
 
 
 def test_seeding_again_once_the_cut_has_begun_is_refused():

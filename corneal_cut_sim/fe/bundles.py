@@ -56,7 +56,7 @@ class ModelArrays(NamedTuple):
     cut_elems: np.ndarray       # (k,) elements the edges can cut
     cut_law: np.ndarray         # (3,) peak force N, penetration of the peak m, of the cut m
     cut_k: float                # N/m penalty stiffness of a cut point
-    breach_elems: np.ndarray    # (k,) posterior elements the puncture is checked on
+    breach_force: float         # N load on the posterior layer that punctures it (model's share)
 
 
 class State(NamedTuple):

@@ -352,16 +352,13 @@ def add_rigid_contact(nodes, body_ptr, k_pen, mu, v_eps,
 
 
 @njit(cache=True)
-def check_breach(sig_vm, elems, fail_stress, clock):
-    """Set clock[CK_BREACHED] = 1 once the von Mises stress (sig_vm (ne,) Pa) of one of the
-    posterior elements ``elems`` (k,) of the cut reaches fail_stress (Pa): the puncture of
-    the posterior layer (paper Eq. 4)."""
-    if clock[CK_BREACHED] > 0.0:
-        return
-    for i in range(elems.shape[0]):
-        if sig_vm[elems[i]] >= fail_stress:
-            clock[CK_BREACHED] = 1.0
-            return
+def check_breach(layer_load, breach_force, clock):
+    """Set clock[CK_BREACHED] = 1 once the load of the blade on the intact posterior layer,
+    layer_load (N, the model's share; :func:`add_embedded_contact`), reaches breach_force (N):
+    the puncture of the posterior layer, Eq. 4 on the layer's stress, A = load / t_L^2
+    (fe.model.Loads, docs/model.md)."""
+    if clock[CK_BREACHED] == 0.0 and layer_load >= breach_force:
+        clock[CK_BREACHED] = 1.0
 
 
 @njit(cache=True)
@@ -384,10 +381,12 @@ def add_embedded_contact(conn, cut_law, k_pt, body_ptr, plane_cuts, mu, v_eps,
     of its law, cut_law[0] cut_law[2] / 2 = G_c s^2, goes to en[EN_CUT], and its element's
     damage becomes elem_ncut / elem_npts (the cut fraction of its section; deleted at 1).
     Adds to f_ext and body_wrench (not reset here). cpt_node_k (nn,) N/m bounds the contact
-    stiffness each node can see; returns the smallest contact step 2 sqrt(m / cpt_node_k) (s)
-    over the nodes of points in contact.
+    stiffness each node can see. Returns (the smallest contact step 2 sqrt(m / cpt_node_k) (s)
+    over the nodes of points in contact, the layer's load N: the sum of the normal contact
+    forces on the points of the posterior layer before the puncture, for :func:`check_breach`).
     """
     dt_c = np.inf
+    layer_load = 0.0
     nbody = body_ptr.shape[0] - 1
     breached = clock[CK_BREACHED] > 0.0
     cap = cut_law[0]
@@ -417,7 +416,9 @@ def add_embedded_contact(conn, cut_law, k_pt, body_ptr, plane_cuts, mu, v_eps,
                 if j_best < 0:  # a body without cutting planes
                     continue
             fn = -k_pt * g_best
-            if plane_cuts[j_best] != 0 and (breached or cpt_gated[p] == 0):
+            if cpt_gated[p] != 0 and not breached:
+                layer_load += fn  # the blade pushes the intact layer
+            elif plane_cuts[j_best] != 0:
                 # triangular cohesive law: up to the cap at d_c, then down to zero at d_u;
                 # unloading along the secant; cut at d_u
                 pen = -g_best
@@ -451,4 +452,4 @@ def add_embedded_contact(conn, cut_law, k_pt, body_ptr, plane_cuts, mu, v_eps,
                     dt_c = min(dt_c, 2.0 * math.sqrt(mass[n] / cpt_node_k[n]))
             _react(body_wrench, b, f0, f1, f2, px - body_ref[b, 0] - s0, py - body_ref[b, 1] - s1,
                    pz - body_ref[b, 2] - s2)
-    return dt_c
+    return dt_c, layer_load

@@ -53,8 +53,13 @@ class Loads:
     work is G_c per unit area of cut surface on every mesh; an element loses stiffness in
     proportion to the cut fraction of its section's points and is deleted when all are cut.
     cut_layer_set: the facet set of the posterior surface: the points within the material's
-    puncture_layer_m of it are cut only after the puncture, when the von Mises stress of an
-    element of cut_elem_set on that surface reaches A (Eq. 4); None = no such layer.
+    puncture_layer_m t_L of it (the posterior layer) are cut only after its puncture, when the
+    load F_L of the blade on the intact layer (the sum of the normal contact forces on its
+    points) reaches A t_L^2 (Eq. 4 on the layer's stress F_L / t_L^2: a concentrated load
+    spreads over about one thickness of a thin layer); None = no such layer. cut_mirror_half:
+    the model is the b >= 0 half of one mirror-symmetric about the cut's centre line b = 0 (the
+    blade's width direction): it carries half of the layer's load, so the puncture is at half
+    of A t_L^2 on its points.
     """
 
     pressures: list = field(default_factory=list)
@@ -71,6 +76,7 @@ class Loads:
     friction_v_eps: float = 1e-6
     cut_elem_set: str = None
     cut_layer_set: str = None
+    cut_mirror_half: bool = False
 
 
 @dataclass
@@ -221,7 +227,7 @@ def build_model(mesh, material, loads=None, rule="reduced", hourglass=0.05,
     bc_dofs, bc_vals = np.concatenate(dofs), np.concatenate(vals)
     contact_nodes, body_ptr, plane_p, plane_n, plane_cuts, body_v, body_ref, k_pen = _contact(
         mesh, loads, material, volume)
-    cut_elems, cut_law, cut_k, breach_elems, plane_cuts = _cut_law(mesh, loads, material,
+    cut_elems, cut_law, cut_k, breach_force, plane_cuts = _cut_law(mesh, loads, material,
                                                                    k_pen, volume, plane_cuts)
     # a dof named twice keeps its last definition
     _, last = np.unique(bc_dofs[::-1], return_index=True)
@@ -239,7 +245,7 @@ def build_model(mesh, material, loads=None, rule="reduced", hourglass=0.05,
         contact_stiffness=k_pen, friction=float(loads.friction),
         friction_v_eps=float(loads.friction_v_eps),
         has_cut=loads.cut_elem_set is not None, cut_elems=cut_elems, cut_law=cut_law,
-        cut_k=cut_k, breach_elems=breach_elems)
+        cut_k=cut_k, breach_force=breach_force)
     return Model(mesh=mesh, material=material, rule=rule, arrays=arrays, plane_p=plane_p,
                  plane_n=plane_n, body_v=body_v, body_ref=body_ref,
                  cut_layer_set=loads.cut_layer_set)
@@ -247,12 +253,13 @@ def build_model(mesh, material, loads=None, rule="reduced", hourglass=0.05,
 
 def _cut_law(mesh, loads, material, k_pen, volume, plane_cuts):
     """The cut law: elements (k,) that can be cut, law (3,) = (peak force N, penetration of the
-    peak m, of the cut m), penalty stiffness of a point N/m, the posterior elements (k,) the
-    puncture is checked on, and the plane flags (zeroed if the edges never cut)."""
+    peak m, of the cut m), penalty stiffness of a point N/m, the layer's load that punctures it
+    (N, the model's share; inf without a layer) and the plane flags (zeroed if the edges never
+    cut)."""
     none = np.zeros(0, np.int64)
     name = loads.cut_elem_set
     if name is None:
-        return none, np.zeros(3), 0.0, none, plane_cuts
+        return none, np.zeros(3), 0.0, math.inf, plane_cuts
     if name not in mesh.elem_sets:
         raise FEInputError(f"unknown element set {name!r}; known: {sorted(mesh.elem_sets)}")
     elems = np.asarray(mesh.elem_sets[name], dtype=np.int64)
@@ -264,12 +271,13 @@ def _cut_law(mesh, loads, material, k_pen, volume, plane_cuts):
         plane_cuts, gc = np.zeros_like(plane_cuts), 0.0
     cap = 2.0 * gc * s * s / (rise + release)
     d_peak = max(rise, cap / k_pt)
-    breach = none
+    breach = math.inf
     if loads.cut_layer_set is not None:
         if loads.cut_layer_set not in mesh.facet_sets:
             raise FEInputError(f"unknown facet set {loads.cut_layer_set!r}; known: "
                                f"{sorted(mesh.facet_sets)}")
-        breach = np.intersect1d(mesh.facet_sets[loads.cut_layer_set][:, 0], elems)
+        share = 0.5 if loads.cut_mirror_half else 1.0
+        breach = share * material.failure_stress_pa * material.puncture_layer_m ** 2
     return elems, np.array([cap, d_peak, d_peak + release]), float(k_pt), breach, plane_cuts
 
 

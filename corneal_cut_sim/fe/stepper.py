@@ -19,7 +19,6 @@ from corneal_cut_sim.fe.kernels import (CK_ALPHA, CK_DT, CK_DTCRIT, CK_STEPS, CK
                                         MAX_STEPS, NONFINITE, OK, add_embedded_contact,
                                         add_follower_pressure, add_rigid_contact, check_breach,
                                         delete_failed, element_forces, gather_nodal, interp)
-from corneal_cut_sim.fe.material import P_FAIL
 
 
 @njit(parallel=True, cache=True)
@@ -154,8 +153,9 @@ def external_loads(m, d, t_load):
 @njit(cache=True)
 def contact(m, d, t):
     """Contact at time t (s): contact nodes and cut points against the rigid bodies
-    (penalty, friction), the puncture check and the cutting of the points. Adds to f_ext,
-    sets body_wrench; returns the contact springs' critical step (s), inf without contact."""
+    (penalty, friction), the cutting of the points and the puncture check on the posterior
+    layer's load. Adds to f_ext, sets body_wrench; returns the contact springs' critical step
+    (s), inf without contact."""
     dt_contact = add_rigid_contact(
         # Model
         m.contact_nodes, m.body_ptr, m.contact_stiffness, m.friction, m.friction_v_eps,
@@ -164,15 +164,16 @@ def contact(m, d, t):
         # Data out
         d.f_ext, d.body_wrench)
     if d.cpt_elem.shape[0] > 0:
-        check_breach(d.sig_vm, m.breach_elems, m.params[P_FAIL], d.clock)
-        dt_contact = min(dt_contact, add_embedded_contact(
+        dt_cut, layer_load = add_embedded_contact(
             # Model
             m.conn, m.cut_law, m.cut_k, m.body_ptr, m.plane_cuts, m.friction, m.friction_v_eps,
             # Data in
             d.cpt_elem, d.cpt_n, d.cpt_gated, d.cpt_node_k, d.elem_npts,
             d.x, d.v, d.mass, t, d.alive, d.plane_p, d.plane_n, d.body_v, d.body_ref, d.clock,
             # Data out
-            d.dmg, d.cpt_cut, d.cpt_gmax, d.elem_ncut, d.f_ext, d.body_wrench, d.en))
+            d.dmg, d.cpt_cut, d.cpt_gmax, d.elem_ncut, d.f_ext, d.body_wrench, d.en)
+        dt_contact = min(dt_contact, dt_cut)
+        check_breach(layer_load, m.breach_force, d.clock)  # the points see it from the next step
     return dt_contact
 
 

@@ -61,7 +61,8 @@ class CuttingSession:
                                                                band_nodes)
         loads = Loads(pressures=[("posterior", cfg.iop_pa)], fixed=fixed,
                       contact_set="outside_incision", cut_elem_set="incision",
-                      cut_layer_set="posterior", friction=cfg.friction,
+                      cut_layer_set="posterior", cut_mirror_half=cfg.half,
+                      friction=cfg.friction,
                       bodies=[RigidBody(list(zip(pts, nrm)), (0.0, 0.0, 0.0), self.tip,
                                         cutting_planes=self.keratome.cutting_planes)],
                       load_amplitude=(np.array([0.0, 1e-3]), np.array([0.0, 1.0])))
@@ -178,7 +179,8 @@ class CuttingSession:
 
     @property
     def breached(self):
-        """True once the posterior layer has been punctured (Eq. 4; kernels.check_breach)."""
+        """True once the posterior layer has been punctured (Eq. 4 on its load;
+        kernels.check_breach)."""
         from corneal_cut_sim.fe.kernels import CK_BREACHED
         return bool(self.solver.clock[CK_BREACHED] > 0.0)
 
