@@ -1,9 +1,9 @@
 """The issue's mesh check: the `realtime` and `refined` presets agree within 5 % on the peak P,
 the plateau (Q..R) and the cutting force (Q..full width), at 2 mm/s and 15 mmHg, through a
 puncture of the posterior layer at the load A t_L^2 = 0.05 N (P about 0.23 N and a 12 % drop,
-the paper's; A is set from the configured layer thickness t_L). The runs stop at 2.7 mm, past T
-(the force is back to zero by 2.5 mm). The refined run takes about 2-4 minutes on a 2-core machine (the realtime one
-20 s), so this test runs only when asked:
+the paper's; A is set from the configured layer thickness t_L). The runs stop at 2.7 mm, past
+T (the force is back to zero by 2.5 mm). The refined run takes 2-4 minutes on a 2-core machine
+(the realtime one 20 s; the test 3.7 min in all), so it runs only when asked:
 
     CORNEAL_CUT_SIM_SLOW=1 .venv/bin/python -m pytest test/test_mesh_convergence_slow.py
 

@@ -355,8 +355,8 @@ def add_rigid_contact(nodes, body_ptr, k_pen, mu, v_eps,
 def check_breach(layer_load, breach_force, clock):
     """Set clock[CK_BREACHED] = 1 once the load of the blade on the intact posterior layer,
     layer_load (N, the model's share; :func:`add_embedded_contact`), reaches breach_force (N):
-    the puncture of the posterior layer, Eq. 4 on the layer's stress, A = load / t_L^2
-    (fe.model.Loads, docs/model.md)."""
+    the puncture of the posterior layer, Eq. 4 on the layer's stress load / t_L^2, at the load
+    A t_L^2 (fe.model.Loads, docs/model.md)."""
     if clock[CK_BREACHED] == 0.0 and layer_load >= breach_force:
         clock[CK_BREACHED] = 1.0
 

@@ -51,11 +51,11 @@ class CorneaMaterial:
 
     a_pa: Eq. 1 stress scale a (Pa); b: Eq. 1 exponent b (-); poisson: small-strain Poisson's
     ratio (-); density_kg_m3 (kg/m^3); failure_stress_pa: Eq. 4 failure stress A (Pa): of the
-    posterior layer where a cut region exists (puncture_layer_m), else the elements' von Mises
-    stress at failure; inf (the default): the tissue never fails; equivalent_strain: 'paper' (Eq. 3 as printed) or
-    'von_mises'. fracture_energy_j_m2: energy per unit cut area released while an element that
-    reached A softens to deletion (crack-band regularisation, for elements without a cut
-    plane); 0 deletes at once, as in the paper's Eq. 4.
+    posterior layer where the blade cuts (puncture_layer_m), else the elements' von Mises stress
+    at failure; inf (the default): the tissue never fails; equivalent_strain: 'paper' (Eq. 3
+    as printed) or 'von_mises'. fracture_energy_j_m2: energy per unit cut area released while
+    an element that reached A softens to deletion (crack-band regularisation, for elements
+    without a cut plane); 0 deletes at once, as in the paper's Eq. 4.
 
     The cut by the blade's edges (fracture, see fe.cut_points and fe.model.Loads):
     cutting_toughness_j_m2: G_c, the work (J/m^2) the edges do per unit area of cut surface; inf
@@ -66,9 +66,9 @@ class CorneaMaterial:
     Peak force per point 2 G_c s^2 / (rise + release): the work per unit area and the lengths
     of the law are the same on every mesh. puncture_layer_m: thickness t_L (m) of the posterior
     layer (Descemet's membrane and endothelium) whose cut points are not cut until the layer
-    is punctured, when its stress, the blade's load on it over t_L^2, reaches A (Eq. 4; the
-    load A t_L^2, whatever the mesh, fe.model.Loads); 0 = no such layer. The defaults are the library's; the scenario's values come
-    from the config files (corneal_cut_sim.config).
+    is punctured, when its stress, the blade's load on it over t_L^2, reaches A (Eq. 4: at the
+    load A t_L^2 on any mesh, fe.model.Loads); 0 = no such layer. The defaults are the
+    library's; the scenario's values come from the config files (corneal_cut_sim.config).
     """
 
     a_pa: float = 0.22e6
