@@ -1,7 +1,7 @@
 # Parameters of the corneal_cut_sim cutting node, ROS 2 parameter file format:
 #   cutting_node --ros-args --params-file config/cutting_node.yaml
 # Generated from corneal_cut_sim/interface.py (python -m corneal_cut_sim.interface);
-# msg_docs/README.md lists each parameter with its units and range. Physics at -1 / '':
+# msg_docs/README.md lists each parameter with its units and range. Physics at -1 (-1000 for signed exponents) / '':
 # the config files' value. use_sim_time is the standard ROS parameter (true for bag replay).
 /**:
   ros__parameters:
@@ -20,8 +20,8 @@
     material.cut_release_m: -1.0            # release of a cut point's edge traction after its peak (m)
     material.puncture_layer_m: -1.0         # thickness of the posterior layer cut only after its puncture at A; 0 = none (m)
     material.iop_reference_pa: -1.0         # reference IOP P0 of the fitted IOP law: G_c and A x (P / P0)^k (Pa)
-    material.iop_exponent_toughness: -1.0   # exponent k of the fitted IOP law on G_c; 0 = none (physics only)
-    material.iop_exponent_strength: -1.0    # exponent k of the fitted IOP law on A; 0 = none (physics only)
+    material.iop_exponent_toughness: -1000.0 # exponent k of the fitted IOP law on G_c; 0 = none (physics only)
+    material.iop_exponent_strength: -1000.0 # exponent k of the fitted IOP law on A; 0 = none (physics only)
     material.fracture_energy_j_m2: -1.0     # crack-band fracture energy; 0 = instant Eq. 4 deletion (J/m^2)
     geometry.radius_m: -1.0                 # radius of curvature of the corneal dome (m)
     geometry.diameter_m: -1.0               # corneal diameter (limbus) (m)

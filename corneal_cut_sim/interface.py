@@ -6,8 +6,9 @@ Everything that names a topic or a parameter derives from this table: the node
 replay, and the generated parts of msg_docs/README.md and config/cutting_node.yaml
 (``python -m corneal_cut_sim.interface`` rewrites them; a test checks they are current).
 
-Unset. A physics parameter whose default is :data:`UNSET` (-1 for numbers, ``""`` for text)
-takes its value from the config files (material, calibration); :func:`config_overrides` maps
+Unset. A physics parameter whose default is its sentinel, a value below its range
+(:data:`UNSET` = -1 for a non-negative number, :data:`UNSET_SIGNED` = -1000 for one that may be
+negative, ``""`` for text), takes its value from the config files (material, calibration); :func:`config_overrides` maps
 the sentinel to "not given" at the node's edge, the only place it is read. Units: SI, except
 ``iop_mmhg`` (mmHg) and ``max_blade_speed_mm_s`` (mm/s), converted by :mod:`corneal_cut_sim.units`.
 """
@@ -21,8 +22,10 @@ from corneal_cut_sim.scenario.eye_mesh import PRESETS
 from corneal_cut_sim.scenario.insertion import InsertionConfig
 from corneal_cut_sim.units import m_s_to_mm_s, mm_s_to_m_s, mmhg_to_pa, pa_to_mmhg
 
-#: sentinel default of a numeric physics parameter: unset, the config files' value
+#: sentinel default of a non-negative numeric physics parameter: unset, the config files' value
 UNSET = -1
+#: sentinel default of a numeric physics parameter whose range takes negative values
+UNSET_SIGNED = -1000
 #: sentinel default of a text physics parameter
 UNSET_TEXT = ""
 
@@ -97,7 +100,7 @@ class Parameter:
     def from_config(self):
         """True if an unset value leaves the config files' value in place."""
         return self.field is not None and not isinstance(self.default, bool) \
-            and self.default in (UNSET, UNSET_TEXT)
+            and self.default in (UNSET, UNSET_SIGNED, UNSET_TEXT)
 
     def ros_bounds(self):
         """Bounds as declared to ROS: a numeric range widened to take the sentinel, choices
@@ -107,13 +110,13 @@ class Parameter:
             return b
         if isinstance(b[0], str):
             return (UNSET_TEXT, *b)
-        return (UNSET, b[1])
+        return (self.default, b[1])
 
     def ros_description(self):
         """The description declared to ROS: text, units, and what unset means."""
         text = f"{self.description} ({self.units})" if self.units != "-" else self.description
         if self.from_config:
-            unset = "''" if isinstance(self.default, str) else str(UNSET)
+            unset = "''" if isinstance(self.default, str) else str(self.default)
             text += f"; {unset} = from the config files"
         return text
 
@@ -134,7 +137,10 @@ class Parameter:
 def _physics(name, description, units, bounds, field=None, default=None, **kw):
     """A read-only physics parameter; default None: the sentinel of its type (unset)."""
     if default is None:
-        default = UNSET_TEXT if isinstance(bounds[0], str) else type(bounds[0])(UNSET)
+        if isinstance(bounds[0], str):
+            default = UNSET_TEXT
+        else:
+            default = type(bounds[0])(UNSET if bounds[0] >= 0 else UNSET_SIGNED)
     return Parameter(name, default, description, units, bounds, True, field or name, **kw)
 
 
@@ -166,9 +172,9 @@ PARAMETERS = {p.name: p for p in (
     _physics("material.iop_reference_pa", "reference IOP P0 of the fitted IOP law: G_c and A "
              "x (P / P0)^k", "Pa", (0.0, 1e5)),
     _physics("material.iop_exponent_toughness", "exponent k of the fitted IOP law on G_c; "
-             "0 = none (physics only)", "-", (0.0, 20.0)),
+             "0 = none (physics only)", "-", (-20.0, 20.0)),
     _physics("material.iop_exponent_strength", "exponent k of the fitted IOP law on A; "
-             "0 = none (physics only)", "-", (0.0, 20.0)),
+             "0 = none (physics only)", "-", (-20.0, 20.0)),
     _physics("material.fracture_energy_j_m2", "crack-band fracture energy; 0 = instant Eq. 4 "
              "deletion", "J/m^2", (0.0, 1e4)),
     _physics("geometry.radius_m", "radius of curvature of the corneal dome", "m", (1e-3, 0.1)),
@@ -296,7 +302,8 @@ def docs_markdown():
         lines.append(f"| `{t.name}` | {t.kind} | {t.type} | {qos} | [{t.doc}]({t.doc}) |")
     lines += ["", "## Parameters", "",
               f"Physics parameters (read-only) set the field of the scenario they name; left "
-              f"at {UNSET} (numbers) or `''` (text) they take the config files' value "
+              f"at their sentinel ({UNSET} for numbers, {UNSET_SIGNED} for the exponents that "
+              f"may be negative, `''` for text) they take the config files' value "
               f"(config/cornea_material.yaml, then config/calibration.yaml). Others marked "
               f"read-only are fixed at start-up; the rest can be changed at run time.", "",
               "| parameter | default | units | range | read-only | scenario field (SI) | "
@@ -315,7 +322,7 @@ def parameter_file_yaml():
             "#   cutting_node --ros-args --params-file config/cutting_node.yaml",
             "# Generated from corneal_cut_sim/interface.py (python -m corneal_cut_sim.interface);",
             "# msg_docs/README.md lists each parameter with its units and range. Physics at "
-            f"{UNSET} / '':",
+            f"{UNSET} ({UNSET_SIGNED} for signed exponents) / '':",
             "# the config files' value. use_sim_time is the standard ROS parameter (true for "
             "bag replay).",
             "/**:", "  ros__parameters:", "    use_sim_time: false"]
@@ -329,7 +336,7 @@ def parameter_file_yaml():
         else:
             text = repr(v)
         units = "" if p.units == "-" else f" ({p.units})"
-        body.append(f"{f'    {p.name}: {text}':<44}# {p.description}{units}")
+        body.append(f"{f'    {p.name}: {text}':<43} # {p.description}{units}")
     return "\n".join(head + body) + "\n"
 
 

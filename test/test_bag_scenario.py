@@ -30,7 +30,8 @@ keratome: {full_width_m: 3.0e-3, full_width_at_m: 1.5e-3, thickness_m: 0.12e-3,
 material: {a_pa: 2.3e+5, b: 30.5, poisson: 0.48, density_kg_m3: 1050.0,
            equivalent_strain: von_mises, failure_stress_pa: 2.5e+5, cutting_toughness_j_m2: 170.0,
            cut_spacing_m: 4.0e-5, cut_rise_m: 0.5e-4, cut_release_m: 0.9e-4,
-           puncture_layer_m: 2.5e-5, fracture_energy_j_m2: 10.0}
+           puncture_layer_m: 2.5e-5, fracture_energy_j_m2: 10.0, iop_reference_pa: 2100.0,
+           iop_exponent_toughness: 1.2, iop_exponent_strength: -0.5}
 """
 
 

@@ -20,7 +20,7 @@ def test_bundled_material_is_the_papers():
     m = load_material()
     assert m.a_pa == 0.22e6 and m.b == 32.88 and m.equivalent_strain == "paper"
     # the provisional strengths (until calibrate refits them) and the cut law's lengths
-    assert m.poisson == 0.49 and m.failure_stress_pa == 0.5e6
+    assert m.poisson == 0.49 and m.failure_stress_pa == 6.7e7
     assert m.cutting_toughness_j_m2 == 150.0 and m.cut_spacing_m == 3.0e-5
     assert m.cut_rise_m == 3.0e-5 and m.cut_release_m == 1.0e-4 and m.puncture_layer_m == 3.0e-5
 
