@@ -111,7 +111,6 @@ def test_every_physics_field_of_the_bag_reaches_the_node(tmp_path, monkeypatch):
 def test_node_refuses_a_set_physics_parameter_out_of_range():
     """-1 is unset; any other value outside the table's range stops the node (exit 2)."""
     import subprocess
-    import sys
     r = subprocess.run(R.default_node_command(["-p", "material.a_pa:=-0.5",
                                                "-r", "__node:=cutting_node_bad_a"]),
                        capture_output=True, text=True, timeout=120)

@@ -12,7 +12,7 @@ import yaml
 from corneal_cut_sim.bags.errors import BagError
 from corneal_cut_sim.bags.reading import read_pose_bag
 from corneal_cut_sim.bags.trajectory import commanded_insertion, matrix_to_quaternion, start_pose
-from corneal_cut_sim.bags.writer import (CLOCK_TOPIC, POSE_TOPIC, AtomicBag, make_bags, typestore,
+from corneal_cut_sim.bags.writer import (CLOCK_TOPIC, POSE_TOPIC, AtomicBag, typestore,
                                          write_insertion_bag)
 from corneal_cut_sim.cli import main
 from corneal_cut_sim.config import load_insertion_config

@@ -1,6 +1,5 @@
 """The layered config: library defaults < material file < calibration file < scenario file <
 overrides; None is unset in every layer; a malformed file names the file and the key."""
-import math
 
 import pytest
 

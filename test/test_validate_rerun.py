@@ -1,6 +1,5 @@
 """`validate --rerun`: one recording per run of the grid (a tiny grid: one short run), read back
 with RrdReader against the run's CSV; rerun missing stops validate before any run."""
-import pytest
 
 from corneal_cut_sim.cli import main
 from corneal_cut_sim.scenario.trace import read_csv
