@@ -21,7 +21,8 @@ def cmd_make_bags(args):
     outputs.claim_folder(args.out, "--out", patterns=[bag_name(v) for v in velocities_m_s])
     with outputs.writing(args.out):
         paths = make_bags(args.out, cfg, velocities_m_s, rate_hz=args.rate_hz,
-                          storage=args.storage, retract_m_s=retract)
+                          storage=args.storage, retract_m_s=retract,
+                          compression=args.compression)
     for p in paths:
         print(f"wrote {p}")
     return 0
@@ -48,6 +49,8 @@ def add_subcommands(sub):
     mb.add_argument("--rate-hz", type=float, default=1000.0, help="pose rate (Hz)")
     mb.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap",
                     help="rosbag2 storage")
+    mb.add_argument("--compression", choices=("none", "file", "message"), default="none",
+                    help="zstd compression of the data file, or of each message")
     mb.add_argument("--config", default=None,
                     help="scenario YAML (SI units), as for simulate; sets the geometry, travel, hold")
     mb.add_argument("--velocities-mm-s", type=number_list(), default="1,2",

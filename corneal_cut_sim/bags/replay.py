@@ -44,7 +44,7 @@ from corneal_cut_sim.bags.reading import read_pose_bag
 from corneal_cut_sim.bags.summary import (DIAGNOSTICS_TOPIC, MARKERS_TOPIC, RECORDED_TYPES,
                                           WRENCH_TOPIC,
                                           ReplayResult, Wrench, diagnostic_values, rejected_total)
-from corneal_cut_sim.bags.writer import CLOCK_TOPIC, POSE_TOPIC, SCENARIO_KEY, AtomicBag, typestore
+from corneal_cut_sim.bags.writer import CLOCK_TOPIC, POSE_TOPIC, SCENARIO_KEY, AtomicBag, add_topic
 from corneal_cut_sim.interface import MEASURED_CF, PHYSICS, node_arguments, parameter_values
 
 #: custom_data key of an output bag that holds only part of the replay
@@ -458,11 +458,10 @@ def _drain(rec, node, bag, timeout_s, flush_s, step_ns=50_000_000):
 
 def _write_output(out_path, storage, messages, bag, partial):
     """Write the recorded messages (topic, log_ns, data) into out_path; {topic: count}."""
-    ts = typestore()
     counts = {t: 0 for t in RECORDED_TYPES}
     try:
         with AtomicBag(out_path, storage) as w:
-            conns = {t: w.add_connection(t, name, typestore=ts) for t, name in RECORDED_TYPES.items()}
+            conns = {t: add_topic(w, t, name) for t, name in RECORDED_TYPES.items()}
             w.set_custom_data("corneal_cut_sim.replay_of", str(bag.path))
             if partial:
                 w.set_custom_data(PARTIAL_KEY, partial)

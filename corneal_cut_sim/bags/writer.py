@@ -6,16 +6,22 @@ timestamp of both is the pose stamp. The scenario (every InsertionConfig field, 
 trajectory parameters are stored in the bag's metadata `custom_data` as YAML, so a replay can
 compare with `simulate` on the same scenario. Bags are written to a temporary folder next to
 the target and renamed into place: an interrupted run leaves no half bag under the real name.
+
+Layout as ``ros2 bag record`` leaves it (so ``ros2 bag reindex`` finds the files): one data file
+``<bag>_0.mcap`` / ``<bag>_0.db3`` (``.zstd`` appended in file compression), metadata version 9
+with ``ros_distro: jazzy`` and each topic's ``offered_qos_profiles`` from the interface table.
 """
 import dataclasses
 import functools
 import os
+import re
 import shutil
 import tempfile
 from pathlib import Path
 
 import yaml
 
+from corneal_cut_sim.bags import qos
 from corneal_cut_sim.bags.errors import BagError
 from corneal_cut_sim.bags.trajectory import DEFAULT_START_NS, commanded_insertion
 from corneal_cut_sim.config import plain
@@ -27,6 +33,10 @@ CLOCK_TOPIC, CLOCK_TYPE = CLOCK.name, CLOCK.type
 SCENARIO_KEY = "corneal_cut_sim.scenario"
 TRAJECTORY_KEY = "corneal_cut_sim.trajectory"
 STORAGES = ("mcap", "sqlite3")
+#: zstd compression of a bag: none, the whole data file, or each message
+COMPRESSIONS = ("none", "file", "message")
+#: the ROS distribution written into the metadata
+ROS_DISTRO = "jazzy"
 
 
 @functools.lru_cache(maxsize=1)
@@ -76,37 +86,67 @@ def clock_cdr(ns):
     return bytes(ts.serialize_cdr(ts.types[CLOCK_TYPE](clock=stamp(ns)), CLOCK_TYPE))
 
 
+def _set_distro(metadata_text):
+    """The metadata YAML (as rosbags writes it) with ``ros_distro`` set to :data:`ROS_DISTRO`."""
+    text, n = re.subn(r"^(\s*ros_distro:) .*$", rf"\1 {ROS_DISTRO}", metadata_text, count=1,
+                      flags=re.M)
+    if n != 1:
+        raise BagError("the bag metadata written by rosbags has no ros_distro line")
+    return text
+
+
 class AtomicBag:
     """A rosbags Writer on a temporary folder next to `path`, renamed to `path` on success and
-    removed on failure. Refuses an existing `path`. Use as a context manager; `writer` is the
-    open rosbags Writer."""
+    removed on failure. Refuses an existing `path`. Use as a context manager; it gives the open
+    rosbags Writer (add connections with :func:`add_topic`). compression: one of
+    :data:`COMPRESSIONS` (zstd)."""
 
-    def __init__(self, path, storage="mcap"):
-        from rosbags.rosbag2 import Writer
+    def __init__(self, path, storage="mcap", compression="none"):
+        from rosbags.rosbag2 import CompressionFormat, CompressionMode, Writer
         self.path = Path(path)
         if self.path.exists():
             raise BagError(f"{self.path} exists already; remove it or choose another name")
         parent = self.path.parent
         if not parent.is_dir():
             raise BagError(f"cannot write {self.path}: folder {parent} does not exist")
+        if compression not in COMPRESSIONS:
+            raise BagError(f"compression must be one of {COMPRESSIONS}, got {compression!r}")
         self._tmp = Path(tempfile.mkdtemp(prefix=f".tmp-{self.path.name}-", dir=parent))
-        self.writer = Writer(self._tmp / self.path.name, version=9,
-                             storage_plugin=storage_plugin(storage))
+        # rosbags names the data file after its folder: write <bag>_0/<bag>_0.mcap, then
+        # rename the folder to <bag>
+        self._dir = self._tmp / f"{self.path.name}_0"
+        self.writer = Writer(self._dir, version=9, storage_plugin=storage_plugin(storage))
+        if compression != "none":
+            self.writer.set_compression(CompressionMode[compression.upper()],
+                                        CompressionFormat.ZSTD)
 
     def __enter__(self):
         self.writer.open()
+        # the copy of the metadata inside the data file carries the distribution too
+        store = self.writer.storage
+        close = store.close
+        store.close = lambda version, metadata: close(version, _set_distro(metadata))
         return self.writer
 
     def __exit__(self, exc_type, exc, tb):
         try:
             if exc_type is None:
                 self.writer.close()
-                os.replace(self._tmp / self.path.name, self.path)
+                meta = self._dir / "metadata.yaml"
+                meta.write_text(_set_distro(meta.read_text()))
+                os.replace(self._dir, self.path)
             else:
                 self.writer.abort()
         finally:
             shutil.rmtree(self._tmp, ignore_errors=True)
         return False
+
+
+def add_topic(writer, topic, msgtype):
+    """A connection of an open rosbags Writer for `topic`, offering the QoS of the interface
+    table (none stored for a topic the table has no QoS for)."""
+    return writer.add_connection(topic, msgtype, typestore=typestore(),
+                                 offered_qos_profiles=qos.offered(topic))
 
 
 def scenario_yaml(cfg):
@@ -115,7 +155,7 @@ def scenario_yaml(cfg):
 
 
 def write_insertion_bag(path, cfg, rate_hz=1000.0, storage="mcap", retract_m_s=None,
-                        start_ns=DEFAULT_START_NS, frame_id="eye"):
+                        start_ns=DEFAULT_START_NS, frame_id="eye", compression="none"):
     """Write one bag of `cfg`'s commanded insertion (see :func:`commanded_insertion`).
     Returns (path, Trajectory)."""
     traj = commanded_insertion(cfg, rate_hz=rate_hz, retract_m_s=retract_m_s)
@@ -124,10 +164,9 @@ def write_insertion_bag(path, cfg, rate_hz=1000.0, storage="mcap", retract_m_s=N
             "start_ns": int(start_ns), "frame_id": frame_id, "samples": int(len(stamps)),
             "samples_as_simulate": int(traj.n_simulate),
             "phase_end_s": {k: float(v) for k, v in traj.phase_end_s.items()}}
-    with AtomicBag(path, storage) as w:
-        ts = typestore()
-        clock = w.add_connection(CLOCK_TOPIC, CLOCK_TYPE, typestore=ts)
-        pose = w.add_connection(POSE_TOPIC, POSE_TYPE, typestore=ts)
+    with AtomicBag(path, storage, compression) as w:
+        clock = add_topic(w, CLOCK_TOPIC, CLOCK_TYPE)
+        pose = add_topic(w, POSE_TOPIC, POSE_TYPE)
         w.set_custom_data(SCENARIO_KEY, scenario_yaml(cfg))
         w.set_custom_data(TRAJECTORY_KEY, yaml.safe_dump(info, sort_keys=True))
         for ns, tip in zip(stamps, traj.tip_m):
@@ -142,7 +181,7 @@ def bag_name(velocity_m_s):
 
 
 def make_bags(out_dir, cfg, velocities_m_s=(1e-3, 2e-3), rate_hz=1000.0, storage="mcap",
-              retract_m_s=None, start_ns=DEFAULT_START_NS):
+              retract_m_s=None, start_ns=DEFAULT_START_NS, compression="none"):
     """One bag per velocity under out_dir (created if needed), named by :func:`bag_name`.
     Returns the list of bag paths. Nothing is overwritten: an existing bag is an error, raised
     before any bag is written."""
@@ -155,6 +194,7 @@ def make_bags(out_dir, cfg, velocities_m_s=(1e-3, 2e-3), rate_hz=1000.0, storage
     written = []
     for v, p in zip(velocities_m_s, paths):
         write_insertion_bag(p, dataclasses.replace(cfg, velocity_m_s=float(v)), rate_hz=rate_hz,
-                            storage=storage, retract_m_s=retract_m_s, start_ns=start_ns)
+                            storage=storage, retract_m_s=retract_m_s, start_ns=start_ns,
+                            compression=compression)
         written.append(p)
     return written
