@@ -274,7 +274,7 @@ def replay(bag_path, out_path, rate=1.0, fast=False, in_process=False, storage=N
     log = log or (lambda text: print(text, file=sys.stderr))
     if not fast and not (math.isfinite(rate) and rate > 0):
         raise BagError(f"--rate must be positive, got {rate!r}")
-    bag = read_pose_bag(bag_path, topic=pose_topic)
+    bag = read_pose_bag(bag_path, topic=pose_topic, log=lambda text: log(f"warning: {text}"))
     if bag_scenario:
         node_args = bag_scenario_node_args(bag, log) + list(node_args)
     out_path = outputs.claim_file(out_path, "--out")
