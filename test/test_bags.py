@@ -235,14 +235,21 @@ def _copy_fixture(tmp_path, name):
     return dst
 
 
-@pytest.mark.parametrize("cut", [0.5, 0.9])
-def test_truncated_mcap(tmp_path, cut):
+def test_truncated_mcap(tmp_path):
+    """Cut inside its only chunk: nothing complete is left, the bag is refused; cut inside the
+    summary: every message is there and is recovered, with a warning (test_bag_forms.py has the
+    other crashed forms)."""
     bag = _copy_fixture(tmp_path, "mcap/insertion_2mm_s")
     f = next(bag.glob("*.mcap"))
     data = f.read_bytes()
-    f.write_bytes(data[:int(cut * len(data))])
-    with pytest.raises(BagError, match=r"insertion_2mm_s is truncated or corrupt"):
+    f.write_bytes(data[:int(0.5 * len(data))])
+    with pytest.raises(BagError, match=r"insertion_2mm_s is truncated or corrupt.*no complete"):
         read_pose_bag(bag)
+    f.write_bytes(data[:int(0.9 * len(data))])
+    lines = []
+    whole = read_pose_bag(FIXTURES / "mcap/insertion_2mm_s")
+    assert read_pose_bag(bag, log=lines.append).cdr == whole.cdr
+    assert any("insertion_2mm_s.mcap" in line and "110 messages" in line for line in lines)
 
 
 def test_corrupt_sqlite3(tmp_path):

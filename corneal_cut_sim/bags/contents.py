@@ -255,8 +255,8 @@ def _read_mcap(f, topic, out):
     total = sum(counts.values())
     if problem is not None or not footer:
         if not total:
-            raise BagError(f"file {f.name} ({size} bytes) holds no complete message: it is "
-                           f"truncated or corrupt ({problem or 'no footer'})")
+            raise BagError(f"file {f.name} ({size} bytes) holds no complete message "
+                           f"({problem or 'no footer'})")
         if data_end:
             out.notes.append(f"file {f.name} has a damaged or missing summary or footer: all "
                              f"{total} messages of its data section recovered, {_summary(counts)}")
