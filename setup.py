@@ -20,6 +20,7 @@ setup(
         'numpy>=1.24',
         'numba>=0.59',
         'rosbags>=0.11',
+        'mcap>=1.6',
         'rerun-sdk>=0.41',
         'PyYAML>=6.0',
         'matplotlib>=3.8',
