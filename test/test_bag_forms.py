@@ -85,10 +85,10 @@ def test_written_layout_is_that_of_rosbag2(tmp_path, storage):
 
 def test_old_layout_fixtures_still_read():
     """The committed fixtures keep the earlier layout (<bag>/<bag>.mcap, ros_distro rosbags)."""
-    for name in ("mcap/insertion_2mm_s", "sqlite3/insertion_1mm_s"):
+    for name, n in (("mcap/insertion_2mm_s", 55), ("sqlite3/insertion_1mm_s", 95)):
         bag = read_pose_bag(FIXTURES / name)
-        assert len(bag) == 55 if name.startswith("mcap") else len(bag) > 55
-        assert bag.notes == [] and bag.qos == {}
+        assert len(bag) == n and bag.notes == [] and bag.qos == {}
+        assert bag.trajectory_info()["samples"] == n
 
 
 # -- split bags ----------------------------------------------------------------------------------
@@ -247,6 +247,15 @@ def test_unreadable_recordings_are_refused(tmp_path, reference):
     (empty / "notes.txt").write_text("x")
     with pytest.raises(BagError, match="no metadata.yaml and no data file"):
         read_pose_bag(empty)
+
+
+def test_unreadable_metadata_yaml_is_rebuilt(tmp_path, reference):
+    bag = tmp_path / "m"
+    shutil.copytree(reference.path, bag)
+    (bag / "metadata.yaml").write_text("rosbag2_bagfile_information: [unclosed")
+    lines = []
+    _same_poses(read_pose_bag(bag, log=lines.append), reference)
+    assert len(lines) == 1 and "metadata.yaml that cannot be read" in lines[0]
 
 
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])

@@ -69,7 +69,7 @@ def read_topic(path, topic):
     if not path.exists():
         raise BagError(f"bag {path} does not exist")
     if path.is_dir() and not (path / "metadata.yaml").is_file():
-        return _reindexed(path, topic)
+        return _reindexed(path, topic, "has no metadata.yaml")
     try:
         return _with_rosbags(path, topic)
     except BagError:
@@ -124,14 +124,15 @@ def _summary(counts):
     return ", ".join(f"{t} ({n})" for t, n in sorted(counts.items()))
 
 
-def _reindexed(folder, topic):
+def _reindexed(folder, topic, why):
+    """Rebuild the metadata of `folder` from its data files; why: what is wrong with its own."""
     files = _data_files(folder)
     if not files:
-        raise BagError(f"bag {folder} has no metadata.yaml and no data file (*.mcap, *.db3, "
-                       "*.zstd): not a rosbag2 bag")
+        raise BagError(f"bag {folder} {why} and no data file (*.mcap, *.db3, *.zstd): not a "
+                       "rosbag2 bag")
     out = _merge(folder, files, topic, {})
     total = sum(out.counts.values())
-    out.notes.insert(0, f"bag {folder} has no metadata.yaml: rebuilt from "
+    out.notes.insert(0, f"bag {folder} {why}: rebuilt from "
                         f"{', '.join(f.name for f in files)}: {total} messages on "
                         f"{_summary(out.counts) or 'no topic'}")
     return out
@@ -140,6 +141,8 @@ def _reindexed(folder, topic):
 def _file_by_file(path, topic, problem):
     """Read a bag that rosbags refused (`problem`) file by file, recovering what can be read."""
     meta = _metadata(path) if path.is_dir() else {}
+    if path.is_dir() and not meta:
+        return _reindexed(path, topic, f"has a metadata.yaml that cannot be read ({problem})")
     if path.is_dir():
         listed = [path / Path(p).name for p in meta.get("relative_file_paths") or []]
         files = [f for f in listed if f.is_file()] or _data_files(path)
