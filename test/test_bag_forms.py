@@ -173,7 +173,8 @@ def _crashed(tmp_path, reference, cut, keep_metadata=False):
     return bag, f
 
 
-@pytest.mark.parametrize("cut", [lambda f, d: _summary_start(f), lambda f, d: _summary_start(f) - 3],
+@pytest.mark.parametrize("cut", [lambda f, d: _summary_start(f),
+                                 lambda f, d: _summary_start(f) - 3],
                          ids=["at the summary", "inside the data end"])
 def test_mcap_without_summary_or_footer_is_recovered(tmp_path, reference, cut):
     """What a killed recorder leaves: no summary, no footer, no metadata.yaml."""
@@ -235,12 +236,15 @@ def test_killed_recorder_keeps_its_complete_chunks(tmp_path, tear_bytes):
     assert len(read_pose_bag(bag / "rec_0.mcap", log=lambda _t: None)) == k
 
 
+UNREADABLE = r"crashed is truncated or corrupt.*ref_0\.mcap .*holds no complete message"
+
+
 def test_unreadable_recordings_are_refused(tmp_path, reference):
     bag, f = _crashed(tmp_path, reference, lambda f, d: 200)  # inside the only chunk
-    with pytest.raises(BagError, match=r"crashed is truncated or corrupt.*ref_0\.mcap .*holds no complete message"):
+    with pytest.raises(BagError, match=UNREADABLE):
         read_pose_bag(bag)
     f.write_bytes(b"not an mcap file at all")
-    with pytest.raises(BagError, match=r"crashed is truncated or corrupt.*ref_0\.mcap .*holds no complete message"):
+    with pytest.raises(BagError, match=UNREADABLE):
         read_pose_bag(bag)
     empty = tmp_path / "empty"
     empty.mkdir()

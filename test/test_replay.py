@@ -19,10 +19,12 @@ require("rclpy")
 
 from corneal_cut_sim.analysis.features import extract_pqrst  # noqa: E402
 from corneal_cut_sim.bags.errors import BagError, ReplayError  # noqa: E402
-from corneal_cut_sim.bags.reading import _storage_of, read_pose_bag  # noqa: E402
+from corneal_cut_sim.bags.contents import read_topic  # noqa: E402
+from corneal_cut_sim.bags.reading import read_pose_bag  # noqa: E402
 from corneal_cut_sim.bags.replay import PARTIAL_KEY, replay  # noqa: E402
 from corneal_cut_sim.bags.summary import RECORDED_TYPES, WRENCH_TOPIC, Wrench  # noqa: E402
 from corneal_cut_sim.cli import main  # noqa: E402
+from corneal_cut_sim.interface import DIAGNOSTICS, MARKERS, WRENCH  # noqa: E402
 from corneal_cut_sim.scenario.trace import CSV_HEADER, read_csv  # noqa: E402
 
 FIXTURES = Path(__file__).parent / "fixtures"
@@ -141,8 +143,10 @@ def test_one_wrench_per_pose(runs, key, bag):
     assert len(stream) == len(poses)
     np.testing.assert_array_equal(stream[:, 0].astype(np.int64), poses.stamp_ns)  # same stamps
     assert np.all(np.isfinite(stream[:, 1:].astype(float)))
-    # the output bag keeps the input's storage and holds the three recorded topics
-    assert _storage_of(res) == poses.storage
+    # the output bag keeps the input's storage, offers the table's QoS, holds the three topics
+    out = read_topic(res, WRENCH_TOPIC)
+    assert out.storage == poses.storage
+    assert out.qos == {t.name: [t.qos] for t in (WRENCH, MARKERS, DIAGNOSTICS)}
     from rosbags.rosbag2 import Reader
     with Reader(res) as r:
         assert set(r.topics) == set(RECORDED_TYPES)

@@ -50,17 +50,6 @@ class PoseBag:
         return yaml.safe_load(text) if text else None
 
 
-def _storage_of(path):
-    meta = path / "metadata.yaml" if path.is_dir() else None
-    if meta is not None and meta.is_file():
-        try:
-            info = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]
-            return str(info["storage_identifier"])
-        except Exception:  # noqa: BLE001 - the reader reports a broken metadata file
-            return None
-    return {".mcap": "mcap", ".db3": "sqlite3"}.get(path.suffix)
-
-
 def _warn(text):
     print(f"warning: {text}", file=sys.stderr)
 
