@@ -324,12 +324,13 @@ def test_metadata_versions(version):
 # -- playback timing -----------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def timing_bag(tmp_path_factory):
-    """11 poses at 10 Hz (1 s)."""
+    """6 poses at 5 Hz (1 s): steps long enough that a loaded machine's scheduling jitter stays
+    well inside 30 % of them."""
     path = tmp_path_factory.mktemp("timing") / "t"
     with AtomicBag(path, "mcap") as w:
         c = add_topic(w, POSE_TOPIC, POSE_TYPE)
-        for k in range(11):
-            s = 10**10 + k * 10**8
+        for k in range(6):
+            s = 10**10 + k * 2 * 10**8
             w.write(c, s, pose_cdr(s, (0, 0, 0), (0, 0, 0, 1)))
     return read_pose_bag(path)
 

@@ -223,8 +223,12 @@ def _read_db3(f, topic, out):
 
 def _read_mcap(f, topic, out):
     """Stream the records of an mcap; stops at a truncated or damaged record and says so."""
-    from mcap.records import Channel, DataEnd, Footer, Message, Metadata, Schema
-    from mcap.stream_reader import StreamReader
+    try:
+        from mcap.records import Channel, DataEnd, Footer, Message, Metadata, Schema
+        from mcap.stream_reader import StreamReader
+    except ImportError as exc:
+        raise BagError(f"reading {f.name} record by record needs the mcap package "
+                       "(pip install 'mcap>=1.6')") from exc
     from rosbags.rosbag2.metadata import parse_qos
     schemas, channels, embedded = {}, {}, None
     counts, problem, footer, data_end = {}, None, False, False
