@@ -229,6 +229,23 @@ def test_truncated_bag_starts_nothing(tmp_path, capsys):
     assert not out.exists()
 
 
+def test_crashed_recording_is_replayed_with_a_warning(tmp_path):
+    """A killed recorder's bag (no metadata.yaml, mcap without summary or footer): every pose
+    is replayed, and the log says what was recovered."""
+    import shutil
+    import struct
+    bag = tmp_path / "bag"
+    shutil.copytree(BAG_2, bag)
+    (bag / "metadata.yaml").unlink()
+    f = next(bag.glob("*.mcap"))
+    data = f.read_bytes()
+    f.write_bytes(data[:struct.unpack_from("<Q", data, len(data) - 28)[0]])  # summary_start
+    lines = []
+    r = replay(bag, tmp_path / "out", fast=True, node_command=STANDIN, log=lines.append)
+    assert len(r.matched()) == len(r.bag) == len(read_pose_bag(BAG_2))
+    assert any(line.startswith("warning: ") and f.name in line for line in lines), lines
+
+
 def test_existing_output_is_kept(tmp_path, capsys):
     out = tmp_path / "out"
     out.mkdir()
