@@ -39,9 +39,15 @@
     max_blade_speed_mm_s: 10.0              # fastest blade-tip speed accepted between two poses; faster jumps are rejected (too_fast) (mm/s)
     max_angular_speed_rad_s: 2.0            # fastest blade rotation accepted between two poses (rotation_too_fast) (rad/s)
     quaternion_tolerance: 0.0001            # largest accepted | |q| - 1 | of the pose orientation
-    max_time_gap_s: 0.1                     # the model advances at most this long between two poses; a longer pause in the input is skipped (s)
-    queue_capacity: 100                     # poses waiting for the solver before new ones are rejected (queue_full)
-    solver_threads: 0                       # numba threads of the FE step; 0 = numba's default
+    max_time_gap_s: 0.1                     # the model advances at most this long between two poses (teleop: between two FE updates); a longer pause in the input is skipped (s)
+    mode: teleop                            # teleop: each pose answered at once from the FE's latest local model (the FE on its own thread, latest pose wins); exact: each pose stepped by the FE in order, its FE wrench published (replay, validation)
+    max_force_n: 2.0                        # teleop: a published force above this is scaled down to it (the whole wrench) (N)
+    max_force_step_n: 0.005                 # teleop: largest change of the published force from one pose to the next (rate limit; x pose rate = N/s) (N)
+    stale_timeout_s: 0.05                   # teleop: no pose for this long is stale input: the wrench fades to zero, state FAULT until the next pose (s)
+    output_ramp_s: 0.1                      # teleop: time the wrench takes to fade to zero on stale input or a solver fault, and back after recovery or a reset (s)
+    max_stiffness_n_m: 2000.0               # teleop: bound on the eigenvalues of the local model's stiffness dF/dx (clipped to [0, this]) (N/m)
+    queue_capacity: 100                     # exact: poses waiting for the solver before new ones are rejected (queue_full)
+    solver_threads: 0                       # numba threads of the FE step; 0 = numba's default (exact), 1 (teleop)
     marker_rate_hz: 20.0                    # rate of /cornea/markers; 0 = off (Hz)
     diagnostics_rate_hz: 1.0                # rate of /diagnostics (Hz)
     marker_stress_min_pa: 1000.0            # von Mises stress drawn blue (log scale) (Pa)

@@ -204,12 +204,29 @@ PARAMETERS = {p.name: p for p in (
     Parameter("quaternion_tolerance", 1e-4, "largest accepted | |q| - 1 | of the pose "
               "orientation", "-", (1e-12, 0.1), False),
     Parameter("max_time_gap_s", 0.1, "the model advances at most this long between two "
-              "poses; a longer pause in the input is skipped", "s", (1e-4, 10.0), False),
+              "poses (teleop: between two FE updates); a longer pause in the input is "
+              "skipped", "s", (1e-4, 10.0), False),
+    # teleoperation: the answer at once, and its guard (changeable at run time)
+    Parameter("mode", "teleop", "teleop: each pose answered at once from the FE's latest "
+              "local model (the FE on its own thread, latest pose wins); exact: each pose "
+              "stepped by the FE in order, its FE wrench published (replay, validation)", "-",
+              ("teleop", "exact")),
+    Parameter("max_force_n", 2.0, "teleop: a published force above this is scaled down to "
+              "it (the whole wrench)", "N", (1e-3, 100.0), False),
+    Parameter("max_force_step_n", 0.005, "teleop: largest change of the published force from "
+              "one pose to the next (rate limit; x pose rate = N/s)", "N", (1e-6, 100.0), False),
+    Parameter("stale_timeout_s", 0.05, "teleop: no pose for this long is stale input: the "
+              "wrench fades to zero, state FAULT until the next pose", "s", (1e-3, 10.0), False),
+    Parameter("output_ramp_s", 0.1, "teleop: time the wrench takes to fade to zero on stale "
+              "input or a solver fault, and back after recovery or a reset", "s", (0.0, 10.0),
+              False),
+    Parameter("max_stiffness_n_m", 2000.0, "teleop: bound on the eigenvalues of the local "
+              "model's stiffness dF/dx (clipped to [0, this])", "N/m", (0.0, 1e6)),
     # threading and rates
-    Parameter("queue_capacity", 100, "poses waiting for the solver before new ones are "
-              "rejected (queue_full)", "-", (1, 100000)),
-    Parameter("solver_threads", 0, "numba threads of the FE step; 0 = numba's default", "-",
-              (0, 256)),
+    Parameter("queue_capacity", 100, "exact: poses waiting for the solver before new ones "
+              "are rejected (queue_full)", "-", (1, 100000)),
+    Parameter("solver_threads", 0, "numba threads of the FE step; 0 = numba's default "
+              "(exact), 1 (teleop)", "-", (0, 256)),
     Parameter("marker_rate_hz", 20.0, f"rate of {MARKERS.name}; 0 = off", "Hz", (0.0, 100.0)),
     Parameter("diagnostics_rate_hz", 1.0, f"rate of {DIAGNOSTICS.name}", "Hz", (0.1, 100.0)),
     Parameter("marker_stress_min_pa", 1e3, "von Mises stress drawn blue (log scale)", "Pa",

@@ -8,7 +8,14 @@ Topics (CRTK names, remappable; each documented in msg_docs/):
 - pub ``/diagnostics`` diagnostic_msgs/DiagnosticArray at ``diagnostics_rate_hz``;
 - srv ``~/reset`` std_srvs/Trigger.
 
-Threading rule. The subscription callback (executor thread) only converts the message, runs
+Modes (parameter ``mode``). ``teleop`` (the default, for a haptic master): every accepted
+pose is answered at once, in the subscription callback, from the FE's latest local model
+(:mod:`corneal_cut_sim.haptic`: F = F0 + K (x - x0), through the output guard: clamp, rate
+limit, fade to zero on stale input or a solver fault); the FE runs on its own thread on the
+newest pose (latest pose wins), pinned to its own core where the OS allows, with one numba
+thread. ``exact`` (replay, validation): as follows.
+
+Threading rule (exact). The subscription callback (executor thread) only converts the message, runs
 the stateless checks and appends the pose to a FIFO of ``queue_capacity`` poses; a pose that
 finds the FIFO full is rejected with reason ``queue_full`` (counted and logged, never dropped
 silently). One worker thread takes poses in order, runs the stateful checks (stamp order, speed,
@@ -46,6 +53,7 @@ from corneal_cut_sim.config import build_config, plain
 from corneal_cut_sim.errors import CornealCutSimError, InputError
 from corneal_cut_sim.fe.errors import FEInputError, InstabilityError
 from corneal_cut_sim.fe.kernels import CK_STEPS
+from corneal_cut_sim.haptic import placement
 from corneal_cut_sim.node_checks import (REASONS, LatencyWindow, PoseGate, PoseRejected,
                                          PoseSample, stamp_to_ns, wrench_about)
 
@@ -72,6 +80,8 @@ DIAGNOSTICS_QOS = qos_profile(interface.DIAGNOSTICS.qos)
 
 #: an unchanged tissue state is republished this often (s) instead of at marker_rate_hz
 MARKER_KEEPALIVE_S = 1.0
+#: period (s) of the teleop guard's timer: stale-input check and the fade it publishes
+GUARD_TICK_S = 0.002
 
 #: name: (default, description, (min, max) or choices or a constraint in words, read_only), as
 #: declared to ROS; from :data:`interface.PARAMETERS`
@@ -179,6 +189,9 @@ class CuttingNode(Node):
         self._published_version, self._published_wall = -1, -math.inf
         self.incompatible_type_events = 0
         self.foreign_publishers = 0
+        self.fade_wrenches = 0                   # teleop: published by the guard's timer
+        self._steps_seen = None                  # teleop: (solver steps, model time) at the
+        #                                          last FE update
         self.last_error = ""
 
         self.wrench_pub = self.create_publisher(WrenchStamped, WRENCH_TOPIC, WRENCH_QOS)
@@ -196,12 +209,96 @@ class CuttingNode(Node):
             self.create_timer(1.0 / self.p["marker_rate_hz"], self._on_marker_timer)
         self.create_timer(1.0 / self.p["diagnostics_rate_hz"], self._on_diagnostics_timer)
 
-        self._worker = threading.Thread(target=self._run, name="cutting_node_fe", daemon=True)
-        self._worker.start()
+        self.mode = self.p["mode"]
+        self.teleop = None
+        if self.mode == "teleop":
+            self.teleop = self._make_teleop()
+            self.create_timer(GUARD_TICK_S, self._on_guard_timer)
+            self._worker = None
+            how = (f"teleop, FE worker {'pinned to core ' + str(sorted(self.teleop.worker.cpus))
+                                       if self.teleop.worker.cpus else 'not pinned'}, "
+                   f"max force {self.p['max_force_n']:g} N")
+        else:
+            self._worker = threading.Thread(target=self._run, name="cutting_node_fe",
+                                            daemon=True)
+            self._worker.start()
+            how = f"exact, queue {self.p['queue_capacity']} poses"
         self.get_logger().info(
             f"ready: {self.pose_sub.topic_name} -> {self.wrench_pub.topic_name}, frame "
             f"{self.frame_id!r}, max blade speed {self.p['max_blade_speed_mm_s']:g} mm/s, "
-            f"queue {self.p['queue_capacity']} poses")
+            f"{how}")
+
+    # -- teleop -------------------------------------------------------------------------
+    def _make_teleop(self):
+        """The TeleopCore: FE worker (started, on its own core where possible), guard."""
+        from corneal_cut_sim.haptic.fe_worker import FEWorker
+        from corneal_cut_sim.haptic.guard import OutputGuard
+        from corneal_cut_sim.haptic.local_model import SecantStiffness
+        from corneal_cut_sim.haptic.teleop import TeleopCore
+        split = placement.split()
+        self.cpu_split = split
+        worker = FEWorker(self.session, self._model_lock,
+                          SecantStiffness(self.p["max_stiffness_n_m"]), self.p["max_time_gap_s"],
+                          solver_threads=self.p["solver_threads"] or 1,
+                          cpus=split[0] if split else None,
+                          after_update=self._after_update, on_fault=self._on_fe_fault)
+        guard = OutputGuard(self.p["max_force_n"], self.p["max_force_step_n"],
+                            self.p["stale_timeout_s"], self.p["output_ramp_s"])
+        return TeleopCore(self.gate, worker.start(), guard)
+
+    def _after_update(self, model, wrench_tip, acc):
+        """Worker thread, model lock held: the state figures after an FE update."""
+        steps = int(self.session.solver.clock[CK_STEPS])
+        if not acc.first and self._steps_seen is not None and steps > self._steps_seen[0]:
+            self._step_s = (self.session.time - self._steps_seen[1]) / (steps - self._steps_seen[0])
+        self._steps_seen = (steps, self.session.time)
+        self._state_stamp_ns = acc.sample.stamp_ns
+        self._model_stats = self._read_model_stats()
+        with self._stats_lock:
+            self._version += 1
+        if self._snapshot_wanted:
+            self._pending = self._snapshot()
+            self._snapshot_wanted = False
+        if self.recorder is not None:
+            self._record(acc.sample.stamp_ns, wrench_tip)
+
+    def _on_fe_fault(self, exc):
+        """Worker thread: the FE failed; the output fades to zero, FAULT until ~/reset."""
+        self.last_error = (f"{type(exc).__name__}: {exc}; the wrench fades to zero, FAULT "
+                           "until ~/reset")
+        self.get_logger().error(f"FE model failed: {self.last_error}")
+        self.teleop.fault()
+
+    def _publish_wrench(self, stamp_ns, w):
+        out = WrenchStamped(header=_header(stamp_ns, self.frame_id))
+        f, m = out.wrench.force, out.wrench.torque
+        f.x, f.y, f.z, m.x, m.y, m.z = (float(v) for v in w)
+        self.wrench_pub.publish(out)
+
+    def _answer(self, sample):
+        """Teleop: answer one pose at once (executor thread)."""
+        try:
+            acc, w_tip, _ = self.teleop.answer(sample)
+        except PoseRejected as rej:
+            self._reject(rej, sample.stamp_ns)
+            return
+        self._publish_wrench(sample.stamp_ns,
+                             wrench_about(w_tip, acc.tip, self.p["wrench_reference"]))
+        latency = (time.perf_counter_ns() - sample.received_ns) * 1e-9
+        with self._stats_lock:
+            self.accepted += 1
+            self._latency.add(latency)
+
+    def _on_guard_timer(self):
+        """Teleop: stale input -> FAULT, and the fade to zero published while no pose comes
+        (stamped now, about the last pose's tip)."""
+        w = self.teleop.tick()
+        last = self.gate.last
+        if w is not None and last is not None:
+            self._publish_wrench(self.get_clock().now().nanoseconds,
+                                 wrench_about(w, last.tip, self.p["wrench_reference"]))
+            with self._stats_lock:
+                self.fade_wrenches += 1
 
     # -- rerun (optional) -----------------------------------------------------------------
     def _make_recorder(self):
@@ -262,12 +359,20 @@ class CuttingNode(Node):
         gate_keys = {"max_blade_speed_mm_s": "max_speed_m_s",
                      "max_angular_speed_rad_s": "max_angular_speed_rad_s",
                      "quaternion_tolerance": "quaternion_tol", "max_time_gap_s": "max_time_gap_s"}
+        guard_keys = ("max_force_n", "max_force_step_n", "stale_timeout_s", "output_ramp_s")
         with self._model_lock:  # the worker reads the gate under this lock
             for prm in params:
                 if prm.name in gate_keys:
                     setattr(self.gate, gate_keys[prm.name],
                             float(interface.PARAMETERS[prm.name].to_si(prm.value)))
                     self.p[prm.name] = prm.value
+                    if prm.name == "max_time_gap_s" and self.teleop is not None:
+                        self.teleop.worker.max_update_s = float(prm.value)
+                elif prm.name in guard_keys:
+                    self.p[prm.name] = prm.value
+                    if self.teleop is not None:
+                        setattr(self.teleop.guard, prm.name.replace("output_", ""),
+                                float(prm.value))
         return SetParametersResult(successful=True)
 
     # -- input (executor thread) --------------------------------------------------------
@@ -284,6 +389,9 @@ class CuttingNode(Node):
             self.gate.check_static(sample)
         except PoseRejected as rej:
             self._reject(rej, stamp)
+            return
+        if self.teleop is not None:
+            self._answer(sample)
             return
         with self._cv:
             full = len(self._queue) >= self.p["queue_capacity"]
@@ -428,7 +536,21 @@ class CuttingNode(Node):
 
     def reset(self):
         """Back to the pressurised initial state; returns the number of discarded queued poses.
-        Also clears ``last_error`` (the ERROR level of the diagnostics after a solver failure)."""
+        Also clears ``last_error`` (the ERROR level of the diagnostics after a solver failure;
+        teleop: the FAULT, the output fades from where it is, no jump)."""
+        if self.teleop is not None:
+            dropped = self.teleop.reset()
+            with self._model_lock:
+                self.last_error = ""
+                self._state_stamp_ns = None
+                self._model_stats = self._read_model_stats()
+                with self._stats_lock:
+                    self._version += 1
+                self._pending = None
+                self.marker_pub.publish(markers.delete_all(
+                    _header(self.get_clock().now().nanoseconds, self.frame_id)))
+                self._published_version = -1
+            return dropped
         with self._model_lock:
             self.last_error = ""
             return self._reset_locked()
@@ -511,15 +633,41 @@ class CuttingNode(Node):
                     ("latency_max_s", pmax), ("skipped_input_time_s", self.gate.skipped_s),
                     ("foreign_type_publishers", foreign),
                     ("incompatible_type_events", incompatible),
-                    ("last_error", self.last_error)])
+                    ("last_error", self.last_error), ("mode", self.mode)])
+        if self.teleop is not None:
+            out.update(self._teleop_diagnostics())
         return out
+
+    def _teleop_diagnostics(self):
+        core = self.teleop
+        w, g = core.worker, core.guard
+        (n, model_s, wall_s), (n_tot, model_tot, wall_tot) = w.take_window()
+        now = time.monotonic()
+        span = now - getattr(self, "_teleop_diag_wall", now)
+        self._teleop_diag_wall = now
+        return [("state", g.state), ("fault_reason", g.reason),
+                ("fe_updates", w.updates), ("fe_update_rate_hz", n / span if span > 0 else
+                                            math.nan),
+                ("fe_real_time_factor", model_s / wall_s if wall_s > 0 else math.nan),
+                ("fe_real_time_factor_total", model_tot / wall_tot if wall_tot > 0 else
+                 math.nan),
+                ("poses_superseded", w.superseded), ("local_model_age_s", core.model_age_s()),
+                ("clamp_active", g.clamp_active), ("clamped_poses", g.clamped),
+                ("rate_limit_active", g.rate_limit_active), ("rate_limited_poses",
+                                                             g.rate_limited),
+                ("fade_wrenches", self.fade_wrenches),
+                ("fe_core_pinned", w.pinned)]
 
     def _on_diagnostics_timer(self):
         d = self.diagnostics()
         st = DiagnosticStatus(name=f"{self.get_name()}: FE cutting model",
                               hardware_id="corneal_cut_sim")
         st.level, st.message = DiagnosticStatus.OK, "ok"
-        if self.last_error:
+        if d.get("state") == "FAULT":  # stale input is WARN (it recovers by itself)
+            st.level = DiagnosticStatus.ERROR if self.last_error else DiagnosticStatus.WARN
+            st.message = f"FAULT ({d['fault_reason']}): the wrench fades to zero" \
+                + (f"; {self.last_error}" if self.last_error else "")
+        elif self.last_error:
             st.level, st.message = DiagnosticStatus.ERROR, self.last_error
         elif d["rejected_total"] or d["foreign_type_publishers"]:
             st.level, st.message = DiagnosticStatus.WARN, \
@@ -536,8 +684,10 @@ class CuttingNode(Node):
         with self._cv:
             self._stop = True
             self._cv.notify_all()
-        if self._worker.is_alive():
+        if self._worker is not None and self._worker.is_alive():
             self._worker.join(timeout=30.0)
+        if self.teleop is not None:
+            self.teleop.worker.stop()
         self.close_recording()
         return super().destroy_node()
 
@@ -555,6 +705,8 @@ def main(args=None):
                 InvalidParameterTypeException) as exc:
             print(f"cutting_node: error: {exc}", file=sys.stderr)
             return 2
+        if node.teleop is not None and node.cpu_split:
+            placement.pin_this_thread(node.cpu_split[1])  # the executor: off the FE's core
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         executor.spin()

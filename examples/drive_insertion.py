@@ -2,12 +2,12 @@
 
 Start the node first (same ROS_DOMAIN_ID), then run this script:
 
-    python -m corneal_cut_sim node          # or: cutting_node
+    python -m corneal_cut_sim node --ros-args -p mode:=exact    # or: cutting_node ...
     python examples/drive_insertion.py --travel-mm 4 --speed-mm-s 2 --out force.png
 
 The blade starts 0.2 mm outside the cornea at the default entry point (msg_docs/eye_frame.md)
 and moves along its own +x axis at constant speed. The poses are stamped at a fixed rate; the
-node steps its model from stamp to stamp, so the wall clock does not matter. The next pose is
+node (mode exact) steps its model from stamp to stamp, so the wall clock does not matter. The next pose is
 sent once the wrench of the previous one has arrived: none is lost however slow the model is.
 """
 import argparse

@@ -22,7 +22,8 @@ def driven(tmp_path_factory):
     (insertion mm, axial force N, stamps ns, png path, example stdout)."""
     out = tmp_path_factory.mktemp("example")
     node = subprocess.Popen([sys.executable, "-m", "corneal_cut_sim", "node", "--ros-args",
-                             "-r", "__node:=cutting_node_example", "-p", "marker_rate_hz:=0.0"],
+                             "-r", "__node:=cutting_node_example", "-p", "marker_rate_hz:=0.0",
+                             "-p", "mode:=exact"],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     png, table = out / "force.png", out / "force.csv"
     try:

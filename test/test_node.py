@@ -1,4 +1,4 @@
-"""The cutting node over real DDS, in-process: one node and one tester node per module, spun by
+"""The cutting node (mode exact) over real DDS, in-process: one node and one tester node per module, spun by
 an executor thread; the session is reset before each test. Simulated time stays tiny (poses
 0.2 ms apart): the realtime preset runs at a small fraction of real time on this machine.
 
@@ -124,7 +124,7 @@ class Harness:
         rclpy.init(context=self.ctx)
         self.node = CuttingNode(context=self.ctx, parameter_overrides=[
             Parameter("diagnostics_rate_hz", value=20.0), Parameter("marker_rate_hz", value=20.0),
-            Parameter("queue_capacity", value=30)])
+            Parameter("queue_capacity", value=30), Parameter("mode", value="exact")])
         self.spy = Spy(self.node.session)
         self.closing = False
         process = self.node._process

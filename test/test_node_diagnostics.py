@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import rclpy
 from rclpy.context import Context
+from rclpy.parameter import Parameter
 
 from corneal_cut_sim.fe.kernels import CK_DTCRIT
 from corneal_cut_sim.node import CuttingNode
@@ -21,7 +22,8 @@ TIP = np.array([0.0, 0.0, 0.69e-3 + 1.0e-3])  # 1 mm above the apex: outside the
 def node():
     ctx = Context()
     rclpy.init(context=ctx)
-    n = CuttingNode("cutting_node_diagnostics", context=ctx)
+    n = CuttingNode("cutting_node_diagnostics", context=ctx,
+                    parameter_overrides=[Parameter("mode", value="exact")])
     yield n
     n.destroy_node()
     rclpy.shutdown(context=ctx)

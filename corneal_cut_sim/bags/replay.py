@@ -7,7 +7,8 @@ what it answers.
 * The whole bag is read and checked first (:func:`~corneal_cut_sim.bags.reading.read_pose_bag`):
   a missing pose topic or a damaged file stops the replay before the node is started.
 * The node runs as a separate process by default (``python -m corneal_cut_sim.node --ros-args
-  -p use_sim_time:=true``, inheriting ROS_DOMAIN_ID etc.), or in this process (`in_process`).
+  -p use_sim_time:=true -p mode:=exact``: one FE-exact wrench per pose, in order; inheriting
+  ROS_DOMAIN_ID etc.), or in this process (`in_process`).
 * /clock is published from the bag timestamps just before each pose (the bag's own /clock topic
   is not replayed). Only the pose topic is replayed.
 * Real-time mode (`rate`): pose k goes out at wall time (t_k - t_0) / rate; poses the node cannot
@@ -53,10 +54,15 @@ PARTIAL_KEY = "corneal_cut_sim.partial"
 FORCE_CURVE_PNG = "force_curve.png"
 
 
+#: the replayed node's own settings: the bag's clock, and one FE-exact wrench per pose in order
+#: (mode exact; the node's default, teleop, answers from a local model), before node_args
+REPLAY_NODE_ARGS = ("-p", "use_sim_time:=true", "-p", "mode:=exact")
+
+
 def default_node_command(node_args=()):
-    """The node as a separate process, on this interpreter, with simulated time."""
-    return [sys.executable, "-m", "corneal_cut_sim.node", "--ros-args",
-            "-p", "use_sim_time:=true", *node_args]
+    """The node as a separate process, on this interpreter, with simulated time, exact mode."""
+    return [sys.executable, "-m", "corneal_cut_sim.node", "--ros-args", *REPLAY_NODE_ARGS,
+            *node_args]
 
 
 def scenario_node_args(scenario):
@@ -225,7 +231,7 @@ class _InProcessNode:
     def __init__(self, context, node_args=()):
         from rclpy.executors import SingleThreadedExecutor
         from corneal_cut_sim import node as node_module
-        args = ["--ros-args", "-p", "use_sim_time:=true", *node_args]
+        args = ["--ros-args", *REPLAY_NODE_ARGS, *node_args]
         make = getattr(node_module, "make_node", None)
         if make is not None:
             self.node = make(context=context, cli_args=args)

@@ -1,0 +1,150 @@
+"""The FE on its own thread, latest pose wins: after each update it publishes a LocalModel.
+
+:meth:`FEWorker.submit` hands over an accepted pose; the worker, when it finishes an update,
+takes the newest one (those in between are superseded, counted, never stepped). A first pose
+(after a reset) is never superseded: it places the blade. Model time: each update advances by
+the stamp gap to the last stepped pose, at most ``max_update_s`` (an FE slower than real time
+then stays one update behind the hand instead of falling ever further behind; the blade moves
+to the newest pose over that interval). ``advance_to_pose`` releases the GIL inside numba, so
+the answering thread runs meanwhile. The session is touched only under ``lock``.
+"""
+import threading
+import time
+
+import numpy as np
+
+from corneal_cut_sim.haptic.local_model import LocalModel
+from corneal_cut_sim.haptic.placement import pin_this_thread
+
+
+class FEWorker:
+    """session: a CuttingSession; lock: held while the session is touched (shared with the
+    markers); estimator: a SecantStiffness; solver_threads: numba threads of this thread;
+    cpus: core set to pin the thread to (None: not pinned); after_update(model, wrench,
+    stepped): called with the lock held after each update; on_fault(exc): after the session
+    raised (the worker then idles until :meth:`reset`). keep_history: keep every stepped pose
+    (t s, tip (3,), rotation (3, 3), first) in :attr:`history`."""
+
+    def __init__(self, session, lock, estimator, max_update_s, *, solver_threads=1, cpus=None,
+                 after_update=None, on_fault=None, keep_history=False):
+        self.session, self.lock, self.estimator = session, lock, estimator
+        self.max_update_s = float(max_update_s)
+        self.solver_threads, self.cpus = solver_threads, cpus
+        self.after_update, self.on_fault = after_update, on_fault
+        self.history = [] if keep_history else None
+        self.model = None                # the latest LocalModel (None: no pose stepped)
+        self.faulted = False
+        self.pinned = False
+        self._cv = threading.Condition()
+        self._first = self._latest = None
+        self._stop = False
+        self._epoch = 0                  # bumps on reset: an update of an older epoch is dropped
+        self._last = None                # (stamp ns, tip) of the last stepped pose
+        self._t = 0.0                    # model time of the last stepped pose (s)
+        self._version = -1
+        self.submitted = self.superseded = self.updates = 0
+        self._window = [0, 0.0, 0.0]     # updates, model s, wall s since the last take
+        self._total = [0, 0.0, 0.0]
+        self._thread = threading.Thread(target=self._run, name="fe_worker", daemon=True)
+
+    def start(self):
+        self._thread.start()
+        return self
+
+    def stop(self, timeout=30.0):
+        with self._cv:
+            self._stop = True
+            self._cv.notify_all()
+        if self._thread.is_alive():
+            self._thread.join(timeout)
+
+    # -- input ----------------------------------------------------------------------------
+    def submit(self, accepted):
+        """Hand over an AcceptedPose (node_checks); it supersedes a waiting one."""
+        with self._cv:
+            self.submitted += 1
+            if accepted.first:
+                self.superseded += self._latest is not None
+                self._first, self._latest = accepted, None
+            else:
+                self.superseded += self._latest is not None
+                self._latest = accepted
+            self._cv.notify()
+
+    def reset(self):
+        """Drop waiting poses, wait for the update in progress, restore the pressurised state,
+        clear a fault. Returns the poses dropped."""
+        with self._cv:
+            dropped = (self._first is not None) + (self._latest is not None)
+            self._first = self._latest = None
+            self._epoch += 1
+        with self.lock:
+            self.session.reset()
+            self.estimator.reset()
+            self.model, self.faulted, self._last, self._t = None, False, None, 0.0
+            if self.history is not None:
+                self.history.clear()
+        return dropped
+
+    # -- the thread -----------------------------------------------------------------------
+    def _run(self):
+        if self.cpus:
+            self.pinned = pin_this_thread(self.cpus)
+        import numba
+        numba.set_num_threads(min(max(1, self.solver_threads), numba.config.NUMBA_NUM_THREADS))
+        while True:
+            with self._cv:
+                while self._first is None and self._latest is None and not self._stop:
+                    self._cv.wait(0.1)
+                if self._stop:
+                    return
+                if self._first is not None:
+                    acc, self._first = self._first, None
+                else:
+                    acc, self._latest = self._latest, None
+                epoch = self._epoch
+            with self.lock:
+                if epoch != self._epoch or self.faulted:
+                    continue
+                try:
+                    self._update(acc)
+                except Exception as exc:  # noqa: BLE001 - any failure is a solver fault
+                    self.faulted = True
+                    if self.on_fault is not None:
+                        self.on_fault(exc)
+
+    def _update(self, acc):
+        """Step the session to an accepted pose (lock held) and publish the model."""
+        s = self.session
+        stamp = acc.sample.stamp_ns
+        wall0 = time.perf_counter()
+        if acc.first or self._last is None:
+            s.place_blade(acc.tip, acc.rotation)
+            w, pos, t = s.wrench(), acc.tip.copy(), 0.0
+            self.estimator.reset()
+        else:
+            dt = min((stamp - self._last[0]) * 1e-9, self.max_update_s)
+            t = self._t + dt
+            w = s.advance_to_pose(t, acc.tip, acc.rotation)
+            pos = 0.5 * (self._last[1] + acc.tip)
+            wall = time.perf_counter() - wall0
+            for acc_ in (self._window, self._total):
+                acc_[0] += 1
+                acc_[1] += dt
+                acc_[2] += wall
+        k = self.estimator.update(pos, w[:3])
+        self._last, self._t = (stamp, acc.tip.copy()), t
+        self._version += 1
+        self.updates += 1
+        if self.history is not None:
+            self.history.append((t, acc.tip.copy(), acc.rotation.copy(), acc.first))
+        self.model = LocalModel(np.array(w, float), pos, k, stamp, time.monotonic(),
+                                self._version)
+        if self.after_update is not None:
+            self.after_update(self.model, w, acc)
+
+    # -- figures --------------------------------------------------------------------------
+    def take_window(self):
+        """(updates, model s, wall s) since the last call, and the totals; resets the window."""
+        win, self._window = self._window, [0, 0.0, 0.0]
+        return tuple(win), tuple(self._total)

@@ -1,0 +1,68 @@
+"""The answering path of teleoperation: every accepted pose answered at once.
+
+:meth:`TeleopCore.answer` runs the stateful pose checks, hands the pose to the FE worker (latest
+wins) and returns the guarded wrench of the latest local model at that pose, without waiting
+for the FE. ROS-free: the node calls it from its subscription callback.
+"""
+import threading
+import time
+
+from corneal_cut_sim.haptic.guard import OK
+from corneal_cut_sim.node_checks import PoseRejected
+
+
+class TeleopCore:
+    """gate: a PoseGate; worker: an FEWorker (started); guard: an OutputGuard. ``clock``: the
+    monotonic clock (s) of the guard's ramps."""
+
+    def __init__(self, gate, worker, guard, clock=time.monotonic):
+        self.gate, self.worker, self.guard, self.clock = gate, worker, guard, clock
+        self.answered = 0
+        self._lock = threading.Lock()  # the guard is driven from the answering thread, the
+        #                                worker (fault) and the timer
+
+    def answer(self, sample):
+        """(AcceptedPose, wrench (6,) N, N m about the pose's tip, LocalModel or None) for a
+        PoseSample; raises PoseRejected (nothing changes then)."""
+        acc = self.gate.check(sample)
+        if acc.first:
+            with self.worker.lock:  # the worker is idle after a reset: no wait
+                inside = self.worker.session.blade_inside(acc.tip, acc.rotation)
+            if inside:
+                raise PoseRejected("inside_tissue", "the first pose after a reset puts the "
+                                   "blade inside the tissue: it must start outside")
+        self.gate.commit(acc)
+        self.worker.submit(acc)
+        model = self.worker.model
+        target = model.evaluate(acc.tip) if model is not None else None
+        with self._lock:
+            w = self.guard.output(target, self.clock())
+        self.answered += 1
+        return acc, w, model
+
+    def fault(self):
+        """The solver failed: the output fades to zero, FAULT until :meth:`reset`."""
+        with self._lock:
+            self.guard.fault(self.clock())
+
+    def reset(self):
+        """Pressurised state again, fault cleared, output faded from where it is; the next pose
+        is a first pose. Returns the poses the worker dropped."""
+        dropped = self.worker.reset()
+        self.gate.reset()
+        with self._lock:
+            self.guard.reset(self.clock())
+        return dropped
+
+    def tick(self):
+        """Stale-input check (timer): the wrench (6,) to publish now, or None."""
+        with self._lock:
+            return self.guard.tick(self.clock())
+
+    @property
+    def ok(self):
+        return self.guard.state == OK
+
+    def model_age_s(self):
+        m = self.worker.model
+        return self.clock() - m.wall_s if m is not None else float("nan")

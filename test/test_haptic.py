@@ -1,0 +1,280 @@
+"""The teleoperation core without ROS: local model, stiffness estimate, output guard, FE worker
+(latest pose wins) and the answering path. Times are passed in: no timing assertions."""
+import math
+import threading
+
+import numpy as np
+import pytest
+
+from corneal_cut_sim.fe.errors import InstabilityError
+from corneal_cut_sim.haptic.fe_worker import FEWorker
+from corneal_cut_sim.haptic.guard import FAULT, OK, SOLVER, STALE, OutputGuard
+from corneal_cut_sim.haptic.local_model import LocalModel, SecantStiffness, bounded_stiffness
+from corneal_cut_sim.haptic.teleop import TeleopCore
+from corneal_cut_sim.node_checks import PoseGate, PoseRejected, PoseSample
+
+S2 = math.sqrt(0.5)
+Q_DOWN = np.array([0.0, S2, 0.0, S2])
+Z0 = 0.69e-3 + 0.2e-3           # 0.2 mm above the apex, m
+DT_NS = 1_000_000                # 1 kHz
+WAIT_S = 60.0
+
+
+def wrench(fz, mz=0.0):
+    return np.array([0.0, 0.0, fz, 0.0, 0.0, mz])
+
+
+# -- local model ------------------------------------------------------------------------------
+def test_local_model_answer_is_its_formula():
+    k = np.array([[100.0, 5.0, 0.0], [5.0, 80.0, 0.0], [0.0, 0.0, 300.0]])
+    m = LocalModel(np.array([0.01, 0.02, 0.1, 1e-4, 2e-4, 3e-4]), np.array([0.0, 0.0, 1e-3]),
+                   k, 1, 0.0, 0)
+    x = np.array([1e-5, -2e-5, 0.9e-3])
+    w = m.evaluate(x)
+    np.testing.assert_allclose(w[:3], m.wrench[:3] + k @ (x - m.position), rtol=1e-14)
+    np.testing.assert_array_equal(w[3:], m.wrench[3:])          # moment held
+    np.testing.assert_array_equal(m.evaluate(m.position), m.wrench)
+
+
+def test_bounded_stiffness_is_symmetric_and_clipped():
+    rng = np.random.default_rng(1)
+    k = rng.normal(0.0, 1e4, (3, 3))
+    b = bounded_stiffness(k, 2000.0)
+    np.testing.assert_allclose(b, b.T, atol=1e-9)
+    lam = np.linalg.eigvalsh(b)
+    assert lam.min() >= -1e-9 and lam.max() <= 2000.0 + 1e-9
+
+
+def test_secant_recovers_a_linear_stiffness_and_holds_unmoved_directions():
+    k_true = np.array([[200.0, 20.0, 0.0], [20.0, 150.0, 10.0], [0.0, 10.0, 400.0]])
+    rng = np.random.default_rng(2)
+    est = SecantStiffness(2000.0)
+    f0 = np.array([0.0, 0.0, 0.05])
+    for _ in range(8):
+        x = rng.normal(0.0, 50e-6, 3)
+        k = est.update(x, f0 + k_true @ x)
+    np.testing.assert_allclose(k, k_true, rtol=1e-3, atol=0.5)
+    est.reset()                                   # motion along z only: x, y unidentified
+    for i in range(5):
+        x = np.array([0.0, 0.0, -10e-6 * i])
+        k = est.update(x, f0 + k_true @ x)
+    assert k[2, 2] == pytest.approx(400.0, rel=0.01)
+    assert abs(k[0, 0]) < 1.0 and abs(k[1, 1]) < 1.0
+    assert np.linalg.eigvalsh(SecantStiffness(300.0).update(np.zeros(3), f0)).max() == 0.0
+
+
+# -- guard ------------------------------------------------------------------------------------
+def make_guard(**kw):
+    args = dict(max_force_n=1.0, max_force_step_n=0.01, stale_timeout_s=0.05, ramp_s=0.1)
+    args.update(kw)
+    return OutputGuard(**args)
+
+
+def settle(g, target, t0, n=1000, dt=1e-3):
+    w = None
+    for i in range(n):
+        w = g.output(target, t0 + i * dt)
+    return w, t0 + n * dt
+
+
+def test_clamp_scales_the_wrench_to_max_force():
+    g = make_guard(max_force_step_n=100.0)
+    w = g.output(np.array([3.0, 0.0, 4.0, 0.1, 0.0, 0.0]), 0.0)
+    assert np.linalg.norm(w[:3]) == pytest.approx(1.0)
+    np.testing.assert_allclose(w, np.array([3.0, 0.0, 4.0, 0.1, 0.0, 0.0]) / 5.0)
+    assert g.clamp_active and g.clamped == 1
+    g.output(wrench(0.5), 1e-3)
+    assert not g.clamp_active and g.clamped == 1
+
+
+def test_rate_limit_bounds_the_change_per_pose():
+    g = make_guard()
+    out = [g.output(wrench(0.5), i * 1e-3) for i in range(60)]
+    steps = np.abs(np.diff([o[2] for o in [np.zeros(6)] + out]))
+    assert steps.max() <= 0.01 + 1e-15
+    assert out[49][2] == pytest.approx(0.5) and out[-1][2] == 0.5
+    assert 49 <= g.rate_limited <= 50 and not g.rate_limit_active   # float round-off
+
+
+def test_stale_input_fades_to_zero_then_recovers_on_the_next_pose():
+    g = make_guard(max_force_step_n=1.0)
+    w, t = settle(g, wrench(0.4), 0.0, n=10)
+    assert g.tick(t + 0.01) is None and g.state == OK        # not stale yet
+    t_stale = t + 0.06
+    ticks = [g.tick(t_stale + i * 2e-3) for i in range(60)]
+    assert g.state == FAULT and g.reason == STALE
+    fz = [w[2] for w in ticks if w is not None]
+    assert fz[0] == pytest.approx(0.4) and fz[-1] == 0.0
+    assert np.all(np.diff(fz) <= 1e-15)                        # monotone to zero
+    # linear over ramp_s (0.1 s = 50 ticks of 2 ms)
+    assert fz[25] == pytest.approx(0.2, abs=1e-9) and 51 <= len(fz) <= 52  # float round-off
+    assert g.tick(t_stale + 0.2) is None                        # nothing once at zero
+    t1 = t_stale + 0.3
+    first = g.output(wrench(0.4), t1)
+    assert g.state == OK and first[2] == 0.0                    # fades back in, no jump
+    back = [g.output(wrench(0.4), t1 + i * 1e-3)[2] for i in range(1, 120)]
+    assert back[49] == pytest.approx(0.2, abs=1e-9) and back[-1] == pytest.approx(0.4)
+
+
+def test_solver_fault_fades_to_zero_and_holds_fault_until_reset():
+    g = make_guard(max_force_step_n=1.0)
+    _, t = settle(g, wrench(0.3), 0.0, n=10)
+    g.fault(t)
+    out = [g.output(wrench(0.3), t + i * 1e-3)[2] for i in range(200)]
+    assert g.state == FAULT and g.reason == SOLVER
+    assert out[0] == pytest.approx(0.3) and out[50] == pytest.approx(0.15, abs=1e-9)
+    assert out[100:] == [0.0] * 100                             # zero, poses still answered
+    assert np.all(np.diff(out) <= 1e-15)
+    g.tick(t + 10.0)                                            # staleness cannot clear it
+    assert g.reason == SOLVER
+    g.output(wrench(0.3), t + 10.0)
+    assert g.state == FAULT
+    g.reset(t + 11.0)
+    assert g.state == OK
+    back = [g.output(wrench(0.3), t + 11.0 + i * 1e-3)[2] for i in range(150)]
+    assert back[0] == 0.0 and np.abs(np.diff(back)).max() <= 0.3 / 100 + 1e-12
+
+
+def test_reset_fades_from_the_last_output_to_the_new_state():
+    g = make_guard(max_force_step_n=1.0)
+    _, t = settle(g, wrench(0.25), 0.0, n=10)
+    g.reset(t)                             # the model is back at rest: target zero now
+    out = [g.output(wrench(0.0), t + i * 1e-3)[2] for i in range(120)]
+    assert out[0] == pytest.approx(0.25) and out[-1] == 0.0
+    assert np.abs(np.diff(out)).max() <= 0.25 / 100 + 1e-12   # a ramp over 0.1 s, no jump
+
+
+# -- worker and answering path ----------------------------------------------------------------
+class FakeSession:
+    """Records the poses stepped; a step waits for ``gate`` (an Event) when given; the force
+    is 100 N/m times the depth below z = 0.69 mm."""
+
+    def __init__(self):
+        self.calls = []
+        self.gate = None
+        self.raise_next = None
+        self.tip = None
+
+    def blade_inside(self, tip, rotation):
+        return tip[2] < 0.69e-3
+
+    def place_blade(self, tip, rotation):
+        self.calls.append(("place", 0.0, tip.copy()))
+        self.tip = tip.copy()
+
+    def wrench(self):
+        return wrench(max(0.0, 100.0 * (0.69e-3 - self.tip[2])))
+
+    def advance_to_pose(self, t, tip, rotation):
+        self.calls.append(("advance", t, tip.copy()))
+        if self.gate is not None:
+            assert self.gate.wait(WAIT_S)
+        if self.raise_next is not None:
+            raise self.raise_next
+        self.tip = tip.copy()
+        return self.wrench()
+
+    def reset(self):
+        self.calls.append(("reset", 0.0, None))
+
+
+def sample(k, z=None):
+    z = Z0 - 1e-3 * k * DT_NS * 1e-9 if z is None else z    # 1 mm/s down
+    return PoseSample(1_000_000_000 + k * DT_NS, "eye", np.array([0.0, 0.0, z]), Q_DOWN, 0)
+
+
+def make_core(session, max_update_s=0.1, **guard):
+    lock = threading.Lock()
+    faults = []
+    worker = FEWorker(session, lock, SecantStiffness(2000.0), max_update_s,
+                      on_fault=faults.append, keep_history=True).start()
+    g = make_guard(max_force_step_n=10.0, **guard)
+    core = TeleopCore(PoseGate(), worker, g)
+    worker.on_fault = lambda exc: (faults.append(exc), core.fault())
+    return core, faults
+
+
+def wait_until(pred, what):
+    t_end = __import__("time").monotonic() + WAIT_S
+    while __import__("time").monotonic() < t_end:
+        if pred():
+            return
+        __import__("time").sleep(0.002)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def test_latest_pose_wins_and_every_pose_is_answered():
+    s = FakeSession()
+    core, _ = make_core(s)
+    try:
+        s.gate = threading.Event()
+        answers = [core.answer(sample(0))]                      # first: placed
+        wait_until(lambda: core.worker.model is not None, "the placed blade")
+        answers.append(core.answer(sample(1)))                 # the worker steps to it, held
+        wait_until(lambda: len(s.calls) == 2, "the held step")
+        answers += [core.answer(sample(k)) for k in range(2, 30)]   # superseded but the last
+        assert len(answers) == 30 and core.answered == 30
+        assert [a[0].sample.stamp_ns for a in answers] == [sample(k).stamp_ns for k in range(30)]
+        s.gate.set()
+        wait_until(lambda: core.worker.updates == 3, "the newest pose stepped")
+        stepped = [c[2][2] for c in s.calls]
+        assert stepped == [sample(0).position[2], sample(1).position[2], sample(29).position[2]]
+        assert core.worker.superseded == 27
+        t_hist = [h[0] for h in core.worker.history]
+        assert t_hist == pytest.approx([0.0, 1e-3, 29e-3])      # stamp gaps as model time
+        m = core.worker.model
+        assert m.stamp_ns == sample(29).stamp_ns
+        np.testing.assert_allclose(m.position, 0.5 * (sample(1).position + sample(29).position))
+    finally:
+        core.worker.stop()
+
+
+def test_update_interval_is_capped_by_max_update():
+    s = FakeSession()
+    core, _ = make_core(s, max_update_s=0.005)
+    try:
+        core.answer(sample(0))
+        wait_until(lambda: core.worker.updates == 1, "the placed blade")
+        core.answer(sample(20))
+        wait_until(lambda: core.worker.updates == 2, "the step")
+        assert core.worker.history[-1][0] == pytest.approx(0.005)
+    finally:
+        core.worker.stop()
+
+
+def test_first_pose_inside_the_tissue_is_rejected():
+    s = FakeSession()
+    core, _ = make_core(s)
+    try:
+        with pytest.raises(PoseRejected) as exc:
+            core.answer(sample(0, z=0.5e-3))
+        assert exc.value.reason == "inside_tissue" and core.answered == 0
+    finally:
+        core.worker.stop()
+
+
+def test_solver_fault_gives_zero_and_fault_reset_recovers():
+    s = FakeSession()
+    core, faults = make_core(s, ramp_s=0.0)
+    try:
+        core.answer(sample(0))
+        wait_until(lambda: core.worker.updates == 1, "the placed blade")
+        s.raise_next = InstabilityError("test blow-up")
+        core.answer(sample(1))
+        wait_until(lambda: core.guard.state == FAULT, "the fault")
+        assert isinstance(faults[0], InstabilityError) and core.worker.faulted
+        assert core.guard.state == FAULT
+        for k in range(2, 6):
+            _, w, _ = core.answer(sample(k))
+            assert np.all(w == 0.0)
+        n = len(s.calls)
+        assert n == 2                                  # no step while faulted
+        s.raise_next = None
+        core.reset()
+        assert core.guard.state == OK and not core.worker.faulted
+        assert core.worker.model is None and s.calls[-1][0] == "reset"
+        core.answer(sample(10))                        # placed as a first pose again
+        wait_until(lambda: core.worker.model is not None, "the placed blade")
+        assert s.calls[-1][0] == "place"
+    finally:
+        core.worker.stop()
