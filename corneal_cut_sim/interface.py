@@ -220,8 +220,8 @@ PARAMETERS = {p.name: p for p in (
     Parameter("output_ramp_s", 0.1, "teleop: time the wrench takes to fade to zero on stale "
               "input or a solver fault, and back after recovery or a reset", "s", (0.0, 10.0),
               False),
-    Parameter("max_stiffness_n_m", 2000.0, "teleop: bound on the eigenvalues of the local "
-              "model's stiffness dF/dx (clipped to [0, this])", "N/m", (0.0, 1e6)),
+    Parameter("max_stiffness_n_m", 2000.0, "teleop: bound on the local model's stiffness: "
+              "the eigenvalues of dF/dx are clipped to [-this, 0]", "N/m", (0.0, 1e6)),
     # threading and rates
     Parameter("queue_capacity", 100, "exact: poses waiting for the solver before new ones "
               "are rejected (queue_full)", "-", (1, 100000)),

@@ -215,9 +215,9 @@ class CuttingNode(Node):
             self.teleop = self._make_teleop()
             self.create_timer(GUARD_TICK_S, self._on_guard_timer)
             self._worker = None
-            how = (f"teleop, FE worker {'pinned to core ' + str(sorted(self.teleop.worker.cpus))
-                                       if self.teleop.worker.cpus else 'not pinned'}, "
-                   f"max force {self.p['max_force_n']:g} N")
+            cpus = self.teleop.worker.cpus
+            pin = f"FE worker on core {sorted(cpus)}" if cpus else "FE worker not pinned"
+            how = f"teleop, {pin}, max force {self.p['max_force_n']:g} N"
         else:
             self._worker = threading.Thread(target=self._run, name="cutting_node_fe",
                                             daemon=True)

@@ -42,11 +42,11 @@ def test_bounded_stiffness_is_symmetric_and_clipped():
     b = bounded_stiffness(k, 2000.0)
     np.testing.assert_allclose(b, b.T, atol=1e-9)
     lam = np.linalg.eigvalsh(b)
-    assert lam.min() >= -1e-9 and lam.max() <= 2000.0 + 1e-9
+    assert lam.min() >= -2000.0 - 1e-9 and lam.max() <= 1e-9   # passive: pushes back
 
 
 def test_secant_recovers_a_linear_stiffness_and_holds_unmoved_directions():
-    k_true = np.array([[200.0, 20.0, 0.0], [20.0, 150.0, 10.0], [0.0, 10.0, 400.0]])
+    k_true = -np.array([[200.0, 20.0, 0.0], [20.0, 150.0, 10.0], [0.0, 10.0, 400.0]])
     rng = np.random.default_rng(2)
     est = SecantStiffness(2000.0)
     f0 = np.array([0.0, 0.0, 0.05])
@@ -58,9 +58,12 @@ def test_secant_recovers_a_linear_stiffness_and_holds_unmoved_directions():
     for i in range(5):
         x = np.array([0.0, 0.0, -10e-6 * i])
         k = est.update(x, f0 + k_true @ x)
-    assert k[2, 2] == pytest.approx(400.0, rel=0.01)
+    assert k[2, 2] == pytest.approx(-400.0, rel=0.01)
     assert abs(k[0, 0]) < 1.0 and abs(k[1, 1]) < 1.0
-    assert np.linalg.eigvalsh(SecantStiffness(300.0).update(np.zeros(3), f0)).max() == 0.0
+    assert np.all(SecantStiffness(300.0).update(np.zeros(3), f0) == 0.0)   # one pair: none
+    softening = SecantStiffness(300.0)        # force falls as the blade goes down: held flat
+    softening.update(np.zeros(3), f0)
+    assert np.abs(softening.update(np.array([0.0, 0.0, -1e-5]), 0.5 * f0)).max() < 1e-9
 
 
 # -- guard ------------------------------------------------------------------------------------

@@ -10,8 +10,10 @@ one extra FE advance per direction per update (the FE is the bottleneck) and, on
 cuts, would probe an irreversible state (damage, cut points), so its tangent is not the one
 the hand feels. A direction the blade has not moved along in the window (less than
 ``motion_floor_m``) gets no stiffness: the force is held along it. K is symmetrised and its
-eigenvalues clipped to [0, ``max_stiffness_n_m``], so an extrapolation is bounded and
-passive.
+eigenvalues clipped to [-``max_stiffness_n_m``, 0]: the tissue pushes back on a blade that
+presses in (dF/dx negative semi-definite, a passive spring); a softening slope (the force
+falling as the blade advances, at the puncture) is held flat instead of extrapolated, so an
+extrapolation is bounded and never feeds energy in.
 """
 import collections
 from dataclasses import dataclass
@@ -47,10 +49,10 @@ class LocalModel:
 
 
 def bounded_stiffness(k, max_stiffness_n_m):
-    """Symmetric part of k (3, 3) with its eigenvalues clipped to [0, max] (N/m)."""
+    """Symmetric part of dF/dx k (3, 3) with its eigenvalues clipped to [-max, 0] (N/m)."""
     k = 0.5 * (np.asarray(k, float) + np.asarray(k, float).T)
     lam, vec = np.linalg.eigh(k)
-    return (vec * np.clip(lam, 0.0, max_stiffness_n_m)) @ vec.T
+    return (vec * np.clip(lam, -max_stiffness_n_m, 0.0)) @ vec.T
 
 
 class SecantStiffness:
