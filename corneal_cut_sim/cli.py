@@ -42,6 +42,11 @@ def cmd_demo(args):
 def cmd_bench(args):
     import json
     from corneal_cut_sim import bench, progress
+    if args.haptic:  # the teleop path: latency, FE rate, fidelity, CPU per core
+        from corneal_cut_sim.haptic import bench as haptic_bench
+        r = haptic_bench.run(seconds=args.haptic_s, dds_seconds=args.haptic_s, png=args.png)
+        print(json.dumps({"haptic": r}, indent=2) if args.json else haptic_bench.format_report(r))
+        return 0
     if args.node:  # the node over DDS instead of the element table
         r = bench.node_replay(args.bag, rate=args.rate, fast=args.fast,
                               in_process=args.in_process)
@@ -303,6 +308,13 @@ def build_parser():
     b.add_argument("--fast", action="store_true",
                    help="for --node: each pose after the last wrench (throughput, not latency)")
     b.add_argument("--in-process", action="store_true", help="for --node: node in this process")
+    b.add_argument("--haptic", action="store_true",
+                   help="instead: the teleop path at 1 kHz: latency in process and over DDS, "
+                        "the FE's rate, fidelity against the exact replay, CPU per core")
+    b.add_argument("--haptic-s", type=float, default=1.0,
+                   help="for --haptic: seconds of 2 mm/s insertion per phase (s)")
+    b.add_argument("--png", default="bench_haptic.png",
+                   help="for --haptic: latency histogram PNG ('' = none)")
     b.set_defaults(func=cmd_bench)
     sm = sub.add_parser("simulate",
                         help="one keratome insertion into the pressurised cornea -> CSV",

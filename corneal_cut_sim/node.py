@@ -81,7 +81,7 @@ DIAGNOSTICS_QOS = qos_profile(interface.DIAGNOSTICS.qos)
 #: an unchanged tissue state is republished this often (s) instead of at marker_rate_hz
 MARKER_KEEPALIVE_S = 1.0
 #: period (s) of the teleop guard's timer: stale-input check and the fade it publishes
-GUARD_TICK_S = 0.002
+GUARD_TICK_S = 0.005
 
 #: name: (default, description, (min, max) or choices or a constraint in words, read_only), as
 #: declared to ROS; from :data:`interface.PARAMETERS`

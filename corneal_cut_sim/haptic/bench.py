@@ -1,0 +1,334 @@
+"""`bench --haptic`: the teleoperation path measured, reported and never asserted.
+
+* in process: the answering path (:class:`TeleopCore.answer`, no ROS) fed a real-time 2 mm/s
+  insertion at 1 kHz while the FE worker steps the node's whole-eye model; latency pose in ->
+  wrench out; the FE's real-time factor and update rate;
+* fidelity: that 1 kHz stream against the exact replay of the same poses (each stepped by the
+  FE, the same session reset), RMS of the force difference and the largest change of the
+  stream at the poses where a new local model arrived;
+* over DDS: the node as its own process (mode teleop); this process publishes the insertion at
+  1 kHz stamped with the wall clock and takes the latency at the wrench's arrival;
+* CPU per core over each phase (psutil, else /proc/stat).
+
+Placement: the FE worker on the last core, the answering path (this thread, or the node's
+executor) on the others, numba on one thread (see :mod:`corneal_cut_sim.haptic.placement`).
+"""
+import math
+import os
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+
+#: goals of the issue, shown next to the figures
+GOALS = {"inprocess_p99_ms": 1.0, "dds_p50_ms": 2.0, "dds_p99_ms": 5.0, "fidelity_rms_n": 0.005,
+         "update_jump_n": 0.02}
+RATE_HZ = 1000.0
+SPEED_M_S = 2e-3
+
+
+class CpuMeter:
+    """Busy fraction (%) of each core between start() and stop()."""
+
+    def __init__(self):
+        try:
+            import psutil
+            self._psutil = psutil
+        except ImportError:
+            self._psutil = None
+
+    @staticmethod
+    def _proc_stat():
+        out = []
+        with open("/proc/stat") as fh:
+            for line in fh:
+                if line.startswith("cpu") and line[3].isdigit():
+                    v = [int(x) for x in line.split()[1:]]
+                    out.append((sum(v), v[3] + v[4]))   # total, idle + iowait
+        return out
+
+    def start(self):
+        if self._psutil is not None:
+            self._psutil.cpu_percent(percpu=True)
+        else:
+            self._t0 = self._proc_stat()
+        return self
+
+    def stop(self):
+        if self._psutil is not None:
+            return [float(p) for p in self._psutil.cpu_percent(percpu=True)]
+        t1 = self._proc_stat()
+        return [100.0 * (1.0 - (i1 - i0) / max(1, a1 - a0))
+                for (a0, i0), (a1, i1) in zip(self._t0, t1)]
+
+
+def insertion_poses(cfg, seconds, rate_hz=RATE_HZ, speed_m_s=SPEED_M_S):
+    """(tips (n, 3) m, rotation (3, 3), quaternion (4,)): the default entry's straight insertion
+    at speed_m_s, starting approach_m outside the tissue, sampled at rate_hz for seconds."""
+    from scipy.spatial.transform import Rotation
+    from corneal_cut_sim.scenario.insertion import insertion_start_pose
+    tip0, axis, rot = insertion_start_pose(cfg)
+    n = int(round(seconds * rate_hz)) + 1
+    s = speed_m_s * np.arange(n) / rate_hz
+    return tip0 + s[:, None] * axis, rot, Rotation.from_matrix(rot).as_quat()
+
+
+def pace(target):
+    """Sleep until perf_counter() reaches target (s): no busy wait (it would hold the GIL and
+    a core the FE and the executor need)."""
+    dt = target - time.perf_counter()
+    if dt > 0:
+        time.sleep(dt)
+
+
+def percentiles_ms(lat_s):
+    a = np.asarray(lat_s) * 1e3
+    if a.size == 0:
+        return math.nan, math.nan, math.nan
+    return float(np.percentile(a, 50)), float(np.percentile(a, 99)), float(a.max())
+
+
+def _session(progress):
+    from corneal_cut_sim.config import build_config
+    from corneal_cut_sim.scenario.session import CuttingSession
+    cfg = build_config(overrides={"half": False})   # the node's model
+    with progress.stage("bench --haptic: building the node's whole-eye model"):
+        return cfg, CuttingSession(cfg)
+
+
+def in_process(session, cfg, seconds, progress):
+    """The answering path at 1 kHz with the FE loaded; returns (report dict, stream arrays)."""
+    from corneal_cut_sim import interface
+    from corneal_cut_sim.haptic import placement
+    from corneal_cut_sim.haptic.fe_worker import FEWorker
+    from corneal_cut_sim.haptic.guard import OutputGuard
+    from corneal_cut_sim.haptic.local_model import SecantStiffness
+    from corneal_cut_sim.haptic.teleop import TeleopCore
+    from corneal_cut_sim.node_checks import PoseGate, PoseSample
+    d = {n: p.default for n, p in interface.PARAMETERS.items()}
+    split = placement.split()
+    lock = threading.Lock()
+    worker = FEWorker(session, lock, SecantStiffness(d["max_stiffness_n_m"]),
+                      d["max_time_gap_s"], solver_threads=1,
+                      cpus=split[0] if split else None, keep_history=True)
+    guard = OutputGuard(d["max_force_n"], d["max_force_step_n"], d["stale_timeout_s"],
+                        d["output_ramp_s"])
+    core = TeleopCore(PoseGate(max_speed_m_s=d["max_blade_speed_mm_s"] * 1e-3,
+                               max_time_gap_s=d["max_time_gap_s"]), worker.start(), guard)
+    pinned_main = placement.pin_this_thread(split[1]) if split else False
+    tips, rot, quat = insertion_poses(cfg, seconds)
+    n = len(tips)
+    lat, out, version = np.zeros(n), np.zeros((n, 6)), np.full(n, -1)
+    stamp0 = 1_000_000_000_000
+    dt_ns = int(round(1e9 / RATE_HZ))
+    bar = progress.bar(n, "bench --haptic: 1 kHz in process", unit="pose")
+    cpu = CpuMeter().start()
+    t0 = time.perf_counter()
+    for k in range(n):
+        pace(t0 + k / RATE_HZ)
+        t_in = time.perf_counter_ns()
+        _, w, m = core.answer(PoseSample(stamp0 + k * dt_ns, "eye", tips[k], quat, t_in))
+        lat[k] = (time.perf_counter_ns() - t_in) * 1e-9
+        out[k] = w
+        version[k] = -1 if m is None else m.version
+        if k % 100 == 0:
+            bar.update(100 if k else 1)
+    wall = time.perf_counter() - t0
+    cpu_pct = cpu.stop()
+    bar.close()
+    while worker.model is None or worker.model.stamp_ns != stamp0 + (n - 1) * dt_ns:
+        time.sleep(0.01)   # let the FE reach the last pose (for the comparison's final state)
+    worker.stop()
+    if split:
+        placement.pin_this_thread(split[0] | split[1])
+    (_, _, _), (n_upd, model_s, wall_s) = worker.take_window()
+    p50, p99, pmax = percentiles_ms(lat)
+    rep = {"poses": n, "answered": core.answered, "seconds": wall,
+           "latency_p50_ms": p50, "latency_p99_ms": p99, "latency_max_ms": pmax,
+           "fe_updates": n_upd, "fe_update_rate_hz": n_upd / wall if wall > 0 else math.nan,
+           "fe_real_time_factor": model_s / wall_s if wall_s > 0 else math.nan,
+           "poses_superseded": worker.superseded, "cpu_percent_per_core": cpu_pct,
+           "fe_core": sorted(split[0]) if split else None,
+           "answer_cores": sorted(split[1]) if split else None,
+           "pinned": bool(worker.pinned and pinned_main)}
+    return rep, {"latency_s": lat, "out": out, "version": version, "tips": tips, "rot": rot}
+
+
+def fidelity(session, stream, progress):
+    """The exact replay of the same poses (each stepped, 1 kHz), against the teleop stream."""
+    tips, rot, out, version = stream["tips"], stream["rot"], stream["out"], stream["version"]
+    session.reset()
+    n = len(tips)
+    exact = np.zeros((n, 6))
+    bar = progress.bar(n, "bench --haptic: exact replay of the same poses", unit="pose")
+    cpu = CpuMeter().start()
+    t0 = time.perf_counter()
+    session.place_blade(tips[0], rot)
+    exact[0] = session.wrench()
+    for k in range(1, n):
+        exact[k] = session.advance_to_pose(k / RATE_HZ, tips[k], rot)
+        bar.update(1)
+    wall = time.perf_counter() - t0
+    cpu_pct = cpu.stop()
+    bar.close()
+    df = np.linalg.norm(out[:, :3] - exact[:, :3], axis=1)
+    new_model = np.flatnonzero(np.diff(version) != 0) + 1
+    jumps = np.linalg.norm(out[new_model, :3] - out[new_model - 1, :3], axis=1)
+    return {"rms_n": float(np.sqrt(np.mean(df ** 2))), "max_n": float(df.max()),
+            "exact_peak_n": float(np.linalg.norm(exact[:, :3], axis=1).max()),
+            "teleop_peak_n": float(np.linalg.norm(out[:, :3], axis=1).max()),
+            "update_jump_max_n": float(jumps.max()) if jumps.size else 0.0,
+            "model_updates_in_stream": int(new_model.size),
+            "exact_real_time_factor": (n - 1) / RATE_HZ / wall, "cpu_percent_per_core": cpu_pct}
+
+
+def over_dds(cfg, seconds, progress, start_timeout_s=180.0):
+    """The node as its own process (teleop), fed at 1 kHz with wall-clock stamps."""
+    import rclpy
+    from geometry_msgs.msg import PoseStamped, WrenchStamped
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from corneal_cut_sim import interface
+    tips, _, quat = insertion_poses(cfg, seconds)
+    cmd = [sys.executable, "-m", "corneal_cut_sim.node", "--ros-args", "-r",
+           "__node:=cutting_node_bench_haptic", "-p", "marker_rate_hz:=0.0", "-p", "mode:=teleop"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            env=dict(os.environ))
+    ctx = Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node("bench_haptic_client", context=ctx)
+    got = {}
+
+    def on_wrench(msg):
+        t = time.time_ns()
+        got[msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec] = t
+    node.create_subscription(WrenchStamped, interface.WRENCH.name, on_wrench, 1000)
+    pub = node.create_publisher(PoseStamped, interface.POSE.name, 1000)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    spin = threading.Thread(target=ex.spin, daemon=True)
+    spin.start()
+    rep = {}
+    try:
+        with progress.stage("bench --haptic: starting the node process"):
+            t_end = time.monotonic() + start_timeout_s
+            while not (pub.get_subscription_count() and node.count_publishers(
+                    interface.WRENCH.name)) and time.monotonic() < t_end and proc.poll() is None:
+                time.sleep(0.05)
+            time.sleep(1.0)   # the node's model is built before it subscribes; settle
+        if proc.poll() is not None or not pub.get_subscription_count():
+            return {"error": "the node process did not come up"}
+        n = len(tips)
+        sent = []
+        bar = progress.bar(n, "bench --haptic: 1 kHz over DDS", unit="pose")
+        cpu = CpuMeter().start()
+        t0 = time.perf_counter()
+        for k in range(n):
+            pace(t0 + k / RATE_HZ)
+            m = PoseStamped()
+            m.header.frame_id = "eye"
+            stamp = time.time_ns()
+            m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+            p, o = m.pose.position, m.pose.orientation
+            p.x, p.y, p.z = (float(v) for v in tips[k])
+            o.x, o.y, o.z, o.w = (float(v) for v in quat)
+            pub.publish(m)
+            sent.append(m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec)
+            if k % 100 == 0:
+                bar.update(100 if k else 1)
+        cpu_pct = cpu.stop()
+        t_end, seen = time.monotonic() + 10.0, -1
+        while len(got) != seen and time.monotonic() < t_end:   # stragglers
+            seen = len(got)
+            time.sleep(0.5)
+        bar.close()
+        lat = [(got[s] - s) * 1e-9 for s in sent if s in got]
+        p50, p99, pmax = percentiles_ms(lat)
+        rep = {"poses": n, "answered": len(lat), "unanswered": n - len(lat),
+               "latency_p50_ms": p50, "latency_p99_ms": p99, "latency_max_ms": pmax,
+               "cpu_percent_per_core": cpu_pct, "latency_s": lat}
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+        proc.terminate()
+        try:
+            proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    return rep
+
+
+def histogram_png(path, inproc_s, dds_s):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(7, 4))
+    lo = max(1e-3, min([np.min(a) * 1e3 for a in (inproc_s, dds_s) if len(a)] or [1e-3]))
+    hi = max([np.max(a) * 1e3 for a in (inproc_s, dds_s) if len(a)] or [10.0])
+    bins = np.logspace(math.log10(lo), math.log10(hi * 1.01), 60)
+    for a, label in ((inproc_s, "in process (answer)"), (dds_s, "over DDS (publish -> receipt)")):
+        if len(a):
+            p50, p99, _ = percentiles_ms(a)
+            ax.hist(np.asarray(a) * 1e3, bins=bins, alpha=0.6,
+                    label=f"{label}: p50 {p50:.3f} ms, p99 {p99:.3f} ms")
+    ax.set_xscale("log")
+    ax.set_xlabel("latency pose -> wrench (ms)")
+    ax.set_ylabel("poses")
+    ax.set_title("teleop at 1 kHz, 2 mm/s insertion, FE loaded")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def run(seconds=1.0, dds_seconds=2.0, png="bench_haptic.png", progress=None):
+    """All phases; returns the report dict (latency arrays left out)."""
+    if progress is None:
+        from corneal_cut_sim import progress
+    cfg, session = _session(progress)
+    inproc, stream = in_process(session, cfg, seconds, progress)
+    fid = fidelity(session, stream, progress)
+    dds = over_dds(cfg, dds_seconds, progress) if dds_seconds > 0 else {}
+    dds_lat = dds.pop("latency_s", [])
+    if png:
+        histogram_png(png, stream["latency_s"], dds_lat)
+    return {"in_process": inproc, "fidelity": fid, "dds": dds, "png": str(png) if png else None,
+            "load_average": os.getloadavg(), "goals": GOALS}
+
+
+def format_report(r):
+    i, f, d = r["in_process"], r["fidelity"], r["dds"]
+    g = r["goals"]
+    cpu = lambda c: ", ".join(f"{v:.0f}%" for v in c)  # noqa: E731
+    lines = [
+        f"teleop, 2 mm/s insertion at 1 kHz ({i['poses']} poses), whole-eye model; load "
+        f"average {', '.join(f'{v:.2f}' for v in r['load_average'])}",
+        f"  placement: FE worker on core {i['fe_core']}, answering path on {i['answer_cores']}, "
+        f"numba 1 thread (pinned: {i['pinned']})",
+        f"  in process   answered {i['answered']} of {i['poses']}; latency p50 "
+        f"{i['latency_p50_ms']:.3f} ms, p99 {i['latency_p99_ms']:.3f} ms, max "
+        f"{i['latency_max_ms']:.3f} ms (goal p99 <= {g['inprocess_p99_ms']:g} ms)",
+        f"  FE           {i['fe_updates']} updates, {i['fe_update_rate_hz']:.1f} Hz, real-time "
+        f"factor {i['fe_real_time_factor']:.3g}; {i['poses_superseded']} poses superseded; "
+        f"CPU per core {cpu(i['cpu_percent_per_core'])}",
+        f"  fidelity     RMS {f['rms_n']:.4f} N, max {f['max_n']:.4f} N (goal RMS <= "
+        f"{g['fidelity_rms_n']:g} N); largest change at an FE update {f['update_jump_max_n']:.4f}"
+        f" N (goal <= {g['update_jump_n']:g} N); peak exact {f['exact_peak_n']:.4f} N, teleop "
+        f"{f['teleop_peak_n']:.4f} N; exact replay RTF {f['exact_real_time_factor']:.3g}",
+    ]
+    if d.get("error"):
+        lines.append(f"  over DDS     {d['error']}")
+    elif d:
+        lines.append(
+            f"  over DDS     answered {d['answered']} of {d['poses']} ({d['unanswered']} "
+            f"unanswered); latency p50 {d['latency_p50_ms']:.3f} ms, p99 "
+            f"{d['latency_p99_ms']:.3f} ms, max {d['latency_max_ms']:.3f} ms (goal p50 <= "
+            f"{g['dds_p50_ms']:g}, p99 <= {g['dds_p99_ms']:g} ms); CPU per core "
+            f"{cpu(d['cpu_percent_per_core'])}")
+    if r["png"]:
+        lines.append(f"  histogram    {r['png']}")
+    return "\n".join(lines)
