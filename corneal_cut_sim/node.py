@@ -29,6 +29,7 @@ The physics is :mod:`corneal_cut_sim.scenario.session`; the checks are
 :mod:`corneal_cut_sim.node_checks`; the markers :mod:`corneal_cut_sim.markers`.
 """
 import collections
+import contextlib
 import dataclasses
 import json
 import math
@@ -360,7 +361,9 @@ class CuttingNode(Node):
                      "max_angular_speed_rad_s": "max_angular_speed_rad_s",
                      "quaternion_tolerance": "quaternion_tol", "max_time_gap_s": "max_time_gap_s"}
         guard_keys = ("max_force_n", "max_force_step_n", "stale_timeout_s", "output_ramp_s")
-        with self._model_lock:  # the worker reads the gate under this lock
+        # exact: the worker reads the gate under the model lock; teleop: only this thread does
+        # (the FE holds the lock for a whole update, the answers must not wait for it)
+        with self._model_lock if self.teleop is None else contextlib.nullcontext():
             for prm in params:
                 if prm.name in gate_keys:
                     setattr(self.gate, gate_keys[prm.name],

@@ -2,6 +2,7 @@
 (latest pose wins) and the answering path. Times are passed in: no timing assertions."""
 import math
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -198,11 +199,11 @@ def make_core(session, max_update_s=0.1, **guard):
 
 
 def wait_until(pred, what):
-    t_end = __import__("time").monotonic() + WAIT_S
-    while __import__("time").monotonic() < t_end:
+    t_end = time.monotonic() + WAIT_S
+    while time.monotonic() < t_end:
         if pred():
             return
-        __import__("time").sleep(0.002)
+        time.sleep(0.002)
     raise AssertionError(f"timed out waiting for {what}")
 
 
