@@ -26,3 +26,17 @@ def test_scenario_rtf_table_format():
              "rtf": 0.02, "steps": 1000, "mean_dt_s": 4e-4}]
     text = format_scenario(rows)
     assert "realtime" in text and "half" in text and "0.0200" in text
+
+
+def test_bench_haptic_json_structure(capsys, tmp_path):
+    """bench --haptic on a 50 ms insertion: every pose answered in process and over DDS, the
+    figures present, the histogram written (the speed itself is measured, not tested)."""
+    png = tmp_path / "h.png"
+    assert main(["bench", "--haptic", "--json", "--haptic-s", "0.05", "--png", str(png)]) == 0
+    r = json.loads(capsys.readouterr().out)["haptic"]
+    i, f, d = r["in_process"], r["fidelity"], r["dds"]
+    assert i["answered"] == i["poses"] == 51 and i["latency_p99_ms"] > 0
+    assert i["fe_updates"] >= 1 and len(i["cpu_percent_per_core"]) >= 1
+    assert f["rms_n"] >= 0 and f["exact_real_time_factor"] > 0
+    assert d["poses"] == 51 and d["answered"] + d["unanswered"] == 51 and d["answered"] > 0
+    assert png.stat().st_size > 1000

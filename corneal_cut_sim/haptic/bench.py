@@ -97,8 +97,10 @@ def _session(progress):
         return cfg, CuttingSession(cfg)
 
 
-def in_process(session, cfg, seconds, progress):
-    """The answering path at 1 kHz with the FE loaded; returns (report dict, stream arrays)."""
+def in_process(session, cfg, seconds, progress, time_scale=1.0):
+    """The answering path at 1 kHz with the FE loaded; returns (report dict, stream arrays).
+    time_scale < 1 sends the same poses (same stamps) slower in wall time: an FE at real-time
+    factor time_scale then keeps up as one at RTF 1 would with real-time input."""
     from corneal_cut_sim import interface
     from corneal_cut_sim.haptic import placement
     from corneal_cut_sim.haptic.fe_worker import FEWorker
@@ -116,17 +118,19 @@ def in_process(session, cfg, seconds, progress):
                         d["output_ramp_s"])
     core = TeleopCore(PoseGate(max_speed_m_s=d["max_blade_speed_mm_s"] * 1e-3,
                                max_time_gap_s=d["max_time_gap_s"]), worker.start(), guard)
+    session.reset()
     pinned_main = placement.pin_this_thread(split[1]) if split else False
     tips, rot, quat = insertion_poses(cfg, seconds)
     n = len(tips)
     lat, out, version = np.zeros(n), np.zeros((n, 6)), np.full(n, -1)
     stamp0 = 1_000_000_000_000
     dt_ns = int(round(1e9 / RATE_HZ))
-    bar = progress.bar(n, "bench --haptic: 1 kHz in process", unit="pose")
+    what = "1 kHz in process" if time_scale == 1.0 else f"in process at {time_scale:.3g}x"
+    bar = progress.bar(n, f"bench --haptic: {what}", unit="pose")
     cpu = CpuMeter().start()
     t0 = time.perf_counter()
     for k in range(n):
-        pace(t0 + k / RATE_HZ)
+        pace(t0 + k / RATE_HZ / time_scale)
         t_in = time.perf_counter_ns()
         _, w, m = core.answer(PoseSample(stamp0 + k * dt_ns, "eye", tips[k], quat, t_in))
         lat[k] = (time.perf_counter_ns() - t_in) * 1e-9
@@ -137,14 +141,16 @@ def in_process(session, cfg, seconds, progress):
     wall = time.perf_counter() - t0
     cpu_pct = cpu.stop()
     bar.close()
-    while worker.model is None or worker.model.stamp_ns != stamp0 + (n - 1) * dt_ns:
-        time.sleep(0.01)   # let the FE reach the last pose (for the comparison's final state)
+    t_end = time.monotonic() + 600.0   # let the FE reach the last pose (its figures complete)
+    while (worker.model is None or worker.model.stamp_ns != stamp0 + (n - 1) * dt_ns) \
+            and not worker.faulted and time.monotonic() < t_end:
+        time.sleep(0.01)
     worker.stop()
     if split:
         placement.pin_this_thread(split[0] | split[1])
     (_, _, _), (n_upd, model_s, wall_s) = worker.take_window()
     p50, p99, pmax = percentiles_ms(lat)
-    rep = {"poses": n, "answered": core.answered, "seconds": wall,
+    rep = {"poses": n, "answered": core.answered, "seconds": wall, "time_scale": time_scale,
            "latency_p50_ms": p50, "latency_p99_ms": p99, "latency_max_ms": pmax,
            "fe_updates": n_upd, "fe_update_rate_hz": n_upd / wall if wall > 0 else math.nan,
            "fe_real_time_factor": model_s / wall_s if wall_s > 0 else math.nan,
@@ -155,9 +161,10 @@ def in_process(session, cfg, seconds, progress):
     return rep, {"latency_s": lat, "out": out, "version": version, "tips": tips, "rot": rot}
 
 
-def fidelity(session, stream, progress):
-    """The exact replay of the same poses (each stepped, 1 kHz), against the teleop stream."""
-    tips, rot, out, version = stream["tips"], stream["rot"], stream["out"], stream["version"]
+def exact_replay(session, stream, progress):
+    """The exact replay of the stream's poses (each stepped, 1 kHz): wrenches (n, 6) and the
+    real-time factor and CPU per core of the replay."""
+    tips, rot = stream["tips"], stream["rot"]
     session.reset()
     n = len(tips)
     exact = np.zeros((n, 6))
@@ -172,6 +179,14 @@ def fidelity(session, stream, progress):
     wall = time.perf_counter() - t0
     cpu_pct = cpu.stop()
     bar.close()
+    return exact, {"exact_real_time_factor": (n - 1) / RATE_HZ / wall,
+                   "cpu_percent_per_core": cpu_pct}
+
+
+def fidelity(stream, exact):
+    """The teleop stream's force against the exact replay's: RMS, max, and the largest change
+    of the stream at the poses where a new local model arrived (N)."""
+    out, version = stream["out"], stream["version"]
     df = np.linalg.norm(out[:, :3] - exact[:, :3], axis=1)
     new_model = np.flatnonzero(np.diff(version) != 0) + 1
     jumps = np.linalg.norm(out[new_model, :3] - out[new_model - 1, :3], axis=1)
@@ -179,8 +194,7 @@ def fidelity(session, stream, progress):
             "exact_peak_n": float(np.linalg.norm(exact[:, :3], axis=1).max()),
             "teleop_peak_n": float(np.linalg.norm(out[:, :3], axis=1).max()),
             "update_jump_max_n": float(jumps.max()) if jumps.size else 0.0,
-            "model_updates_in_stream": int(new_model.size),
-            "exact_real_time_factor": (n - 1) / RATE_HZ / wall, "cpu_percent_per_core": cpu_pct}
+            "model_updates_in_stream": int(new_model.size)}
 
 
 def histogram_png(path, inproc_s, dds_s):
@@ -206,19 +220,31 @@ def histogram_png(path, inproc_s, dds_s):
     plt.close(fig)
 
 
-def run(seconds=1.0, dds_seconds=2.0, png="bench_haptic.png", progress=None):
-    """All phases; returns the report dict (latency arrays left out)."""
+def run(seconds=1.0, dds_seconds=2.0, png="bench_haptic.png", progress=None, emulate=True):
+    """All phases; returns the report dict (latency arrays left out). emulate: also the
+    fidelity with the input slowed to the FE's speed (the FE at RTF 1, emulated)."""
     if progress is None:
         from corneal_cut_sim import progress
     cfg, session = _session(progress)
     inproc, stream = in_process(session, cfg, seconds, progress)
-    fid = fidelity(session, stream, progress)
+    exact, replay = exact_replay(session, stream, progress)
+    fid = dict(fidelity(stream, exact), **replay)
+    # the same poses slowed to the FE's measured speed: the fidelity of the design once the FE
+    # keeps up (RTF 1), measured before it does
+    scale = 0.8 * inproc["fe_real_time_factor"]
+    matched = {}
+    if emulate and math.isfinite(scale) and 0 < scale < 1:
+        m_rep, m_stream = in_process(session, cfg, seconds, progress, time_scale=scale)
+        matched = dict(fidelity(m_stream, exact), time_scale=scale,
+                       fe_updates=m_rep["fe_updates"],
+                       fe_real_time_factor=m_rep["fe_real_time_factor"])
     from corneal_cut_sim.bags.haptic_client import over_dds
     dds = over_dds(cfg, dds_seconds, progress) if dds_seconds > 0 else {}
     dds_lat = dds.pop("latency_s", [])
     if png:
         histogram_png(png, stream["latency_s"], dds_lat)
-    return {"in_process": inproc, "fidelity": fid, "dds": dds, "png": str(png) if png else None,
+    return {"in_process": inproc, "fidelity": fid, "fidelity_fe_keeping_up": matched,
+            "dds": dds, "png": str(png) if png else None,
             "load_average": os.getloadavg(), "goals": GOALS}
 
 
@@ -242,6 +268,12 @@ def format_report(r):
         f" N (goal <= {g['update_jump_n']:g} N); peak exact {f['exact_peak_n']:.4f} N, teleop "
         f"{f['teleop_peak_n']:.4f} N; exact replay RTF {f['exact_real_time_factor']:.3g}",
     ]
+    mt = r.get("fidelity_fe_keeping_up")
+    if mt:
+        lines.append(
+            f"  fidelity, input slowed to {mt['time_scale']:.3g}x (the FE keeping up, as at RTF 1"
+            f"): RMS {mt['rms_n']:.4f} N, max {mt['max_n']:.4f} N; largest change at an FE "
+            f"update {mt['update_jump_max_n']:.4f} N; {mt['fe_updates']} FE updates")
     if d.get("error"):
         lines.append(f"  over DDS     {d['error']}")
     elif d:
