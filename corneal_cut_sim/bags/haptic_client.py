@@ -1,5 +1,7 @@
 """`bench --haptic` over DDS: the node as its own process in mode teleop, fed a 1 kHz insertion
-by this process with wall-clock stamps; latency = wrench arrival - stamp (both wall clock)."""
+by this process with wall-clock stamps (each pose where the hand is at its stamp); latency =
+wrench arrival - stamp (both wall clock). Unanswered poses are counted (the node's diagnostics
+name a rejection's reason)."""
 import os
 import subprocess
 import sys
@@ -17,6 +19,7 @@ def over_dds(cfg, seconds, progress, start_timeout_s=180.0):
     from rclpy.executors import SingleThreadedExecutor
     from corneal_cut_sim import interface
     tips, _, quat = insertion_poses(cfg, seconds)
+    start, step = tips[0], (tips[1] - tips[0]) * RATE_HZ   # m, m/s
     cmd = [sys.executable, "-m", "corneal_cut_sim.node", "--ros-args", "-r",
            "__node:=cutting_node_bench_haptic", "-p", "marker_rate_hz:=0.0", "-p", "mode:=teleop"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
@@ -55,9 +58,12 @@ def over_dds(cfg, seconds, progress, start_timeout_s=180.0):
             m = PoseStamped()
             m.header.frame_id = "eye"
             stamp = time.time_ns()
+            if k == 0:
+                stamp0 = stamp
             m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
             p, o = m.pose.position, m.pose.orientation
-            p.x, p.y, p.z = (float(v) for v in tips[k])
+            # the hand at its stamp: a late publish is a later pose, never a jump (too_fast)
+            p.x, p.y, p.z = (float(v) for v in start + step * ((stamp - stamp0) * 1e-9))
             o.x, o.y, o.z, o.w = (float(v) for v in quat)
             pub.publish(m)
             sent.append(m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec)
