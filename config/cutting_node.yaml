@@ -45,6 +45,7 @@
     max_force_step_n: 0.005                 # teleop: largest change of the published force from one pose to the next (rate limit; x pose rate = N/s) (N)
     stale_timeout_s: 0.05                   # teleop: no pose for this long is stale input: the wrench fades to zero, state FAULT until the next pose (s)
     output_ramp_s: 0.1                      # teleop: time the wrench takes to fade to zero on stale input or a solver fault, and back after recovery or a reset (s)
+    executor_priority: 10                   # teleop, node process: SCHED_FIFO priority of the executor thread (the answering path) where the OS grants it; 0 = normal scheduling
     max_stiffness_n_m: 2000.0               # teleop: bound on the local model's stiffness: the eigenvalues of dF/dx are clipped to [-this, 0] (N/m)
     queue_capacity: 100                     # exact: poses waiting for the solver before new ones are rejected (queue_full)
     solver_threads: 0                       # numba threads of the FE step; 0 = numba's default (exact), 1 (teleop)

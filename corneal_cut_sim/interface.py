@@ -220,6 +220,9 @@ PARAMETERS = {p.name: p for p in (
     Parameter("output_ramp_s", 0.1, "teleop: time the wrench takes to fade to zero on stale "
               "input or a solver fault, and back after recovery or a reset", "s", (0.0, 10.0),
               False),
+    Parameter("executor_priority", 10, "teleop, node process: SCHED_FIFO priority of the "
+              "executor thread (the answering path) where the OS grants it; 0 = normal "
+              "scheduling", "-", (0, 99)),
     Parameter("max_stiffness_n_m", 2000.0, "teleop: bound on the local model's stiffness: "
               "the eigenvalues of dF/dx are clipped to [-this, 0]", "N/m", (0.0, 1e6)),
     # threading and rates

@@ -81,8 +81,11 @@ DIAGNOSTICS_QOS = qos_profile(interface.DIAGNOSTICS.qos)
 
 #: an unchanged tissue state is republished this often (s) instead of at marker_rate_hz
 MARKER_KEEPALIVE_S = 1.0
-#: period (s) of the teleop guard's timer: stale-input check and the fade it publishes
-GUARD_TICK_S = 0.005
+#: teleop: period (s) of the fade the node publishes on stale input (a timer running only then)
+FADE_TICK_S = 0.005
+#: teleop: the stale-input check runs every stale_timeout_s times this (at most every 20 ms),
+#: so that the executor spends its time on the poses
+STALE_CHECK_FRACTION = 0.5
 
 #: name: (default, description, (min, max) or choices or a constraint in words, read_only), as
 #: declared to ROS; from :data:`interface.PARAMETERS`
@@ -214,7 +217,10 @@ class CuttingNode(Node):
         self.teleop = None
         if self.mode == "teleop":
             self.teleop = self._make_teleop()
-            self.create_timer(GUARD_TICK_S, self._on_guard_timer)
+            self._fade_timer = self.create_timer(FADE_TICK_S, self._on_fade_timer)
+            self._fade_timer.cancel()   # runs only while a stale-input fade is published
+            self.create_timer(min(0.02, STALE_CHECK_FRACTION * self.p["stale_timeout_s"]),
+                              self._on_stale_timer)
             self._worker = None
             cpus = self.teleop.worker.cpus
             pin = f"FE worker on core {sorted(cpus)}" if cpus else "FE worker not pinned"
@@ -246,6 +252,16 @@ class CuttingNode(Node):
         guard = OutputGuard(self.p["max_force_n"], self.p["max_force_step_n"],
                             self.p["stale_timeout_s"], self.p["output_ramp_s"])
         return TeleopCore(self.gate, worker.start(), guard)
+
+    def place_executor_thread(self):
+        """Teleop, called on the thread that will spin: pin it off the FE's core and give it
+        SCHED_FIFO priority ``executor_priority`` where the OS grants them (logged)."""
+        pinned = bool(self.cpu_split) and placement.pin_this_thread(self.cpu_split[1])
+        prio = self.p["executor_priority"]
+        rt = prio > 0 and placement.realtime_priority(prio)
+        where = f"pinned to {sorted(self.cpu_split[1])}" if pinned else "not pinned"
+        how = f"SCHED_FIFO priority {prio}" if rt else "normal scheduling"
+        self.get_logger().info(f"executor thread: {where}, {how}")
 
     def _after_update(self, model, wrench_tip, acc):
         """Worker thread, model lock held: the state figures after an FE update."""
@@ -290,16 +306,27 @@ class CuttingNode(Node):
             self.accepted += 1
             self._latency.add(latency)
 
-    def _on_guard_timer(self):
-        """Teleop: stale input -> FAULT, and the fade to zero published while no pose comes
-        (stamped now, about the last pose's tip)."""
+    def _on_stale_timer(self):
+        """Teleop: stale input -> FAULT; starts the fade timer when there is a fade to publish."""
+        if self._fade_timer.is_canceled() and self._fade_step():
+            self._fade_timer.reset()
+
+    def _on_fade_timer(self):
+        if not self._fade_step():
+            self._fade_timer.cancel()
+
+    def _fade_step(self):
+        """Publish the next wrench of a fade to zero while no pose comes (stamped now, about
+        the last pose's tip); False when there is none."""
         w = self.teleop.tick()
         last = self.gate.last
-        if w is not None and last is not None:
-            self._publish_wrench(self.get_clock().now().nanoseconds,
-                                 wrench_about(w, last.tip, self.p["wrench_reference"]))
-            with self._stats_lock:
-                self.fade_wrenches += 1
+        if w is None or last is None:
+            return False
+        self._publish_wrench(self.get_clock().now().nanoseconds,
+                             wrench_about(w, last.tip, self.p["wrench_reference"]))
+        with self._stats_lock:
+            self.fade_wrenches += 1
+        return True
 
     # -- rerun (optional) -----------------------------------------------------------------
     def _make_recorder(self):
@@ -389,7 +416,8 @@ class CuttingNode(Node):
             p, o = msg.pose.position, msg.pose.orientation
             sample = PoseSample(stamp, msg.header.frame_id, np.array([p.x, p.y, p.z]),
                                 np.array([o.x, o.y, o.z, o.w]), received)
-            self.gate.check_static(sample)
+            if self.teleop is None:  # teleop: the answer runs every check at once
+                self.gate.check_static(sample)
         except PoseRejected as rej:
             self._reject(rej, stamp)
             return
@@ -708,8 +736,8 @@ def main(args=None):
                 InvalidParameterTypeException) as exc:
             print(f"cutting_node: error: {exc}", file=sys.stderr)
             return 2
-        if node.teleop is not None and node.cpu_split:
-            placement.pin_this_thread(node.cpu_split[1])  # the executor: off the FE's core
+        if node.teleop is not None:
+            node.place_executor_thread()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         executor.spin()

@@ -9,6 +9,7 @@ import threading
 import time
 
 from corneal_cut_sim.haptic.bench import CpuMeter, RATE_HZ, insertion_poses, pace, percentiles_ms
+from corneal_cut_sim.haptic.placement import realtime_priority
 
 
 def over_dds(cfg, seconds, progress, start_timeout_s=180.0):
@@ -24,6 +25,9 @@ def over_dds(cfg, seconds, progress, start_timeout_s=180.0):
            "__node:=cutting_node_bench_haptic", "-p", "marker_rate_hz:=0.0", "-p", "mode:=teleop"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             env=dict(os.environ))
+    # the client stands for a haptic master: real-time priority where granted (its executor
+    # thread, started below, inherits it), normal scheduling again afterwards
+    rt = realtime_priority(10)
     ctx = Context()
     rclpy.init(context=ctx)
     node = rclpy.create_node("bench_haptic_client", context=ctx)
@@ -79,11 +83,13 @@ def over_dds(cfg, seconds, progress, start_timeout_s=180.0):
         p50, p99, pmax = percentiles_ms(lat)
         rep = {"poses": n, "answered": len(lat), "unanswered": n - len(lat),
                "latency_p50_ms": p50, "latency_p99_ms": p99, "latency_max_ms": pmax,
-               "cpu_percent_per_core": cpu_pct, "latency_s": lat}
+               "cpu_percent_per_core": cpu_pct, "latency_s": lat, "client_sched_fifo": rt}
     finally:
         ex.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=ctx)
+        if rt:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
         proc.terminate()
         try:
             proc.wait(timeout=30)

@@ -3,7 +3,12 @@
 The FE worker gets the last core the process may use, the ROS executor and the answering path
 the others: the FE step saturates its core, and a 1 ms answer must never wait behind it for a
 time slice. Numba runs the FE on one thread in teleop mode (a second thread would take the
-answering path's core). Where os.sched_setaffinity is missing or refused, nothing is pinned.
+answering path's core). The executor thread of the node's process also asks for SCHED_FIFO
+(parameter executor_priority): measured over DDS at 1 kHz, 2 s, on the 2-core machine shared
+at load 3, without it the executor falls behind and the latency grows with a backlog (p50
+70-200 ms), with it p50 4-8 ms and no backlog, and with the client at SCHED_FIFO as well (as a
+haptic master's loop is) p50 0.8-1.2 ms, p99 4.7-8.2 ms. Where the OS refuses either, the
+thread runs unpinned or at normal priority.
 """
 import os
 
@@ -22,6 +27,16 @@ def split():
     if not c or len(c) < 2:
         return None
     return {c[-1]}, set(c[:-1])
+
+
+def realtime_priority(priority):
+    """Give the calling thread SCHED_FIFO at priority (1-99); True if the OS granted it (it
+    needs CAP_SYS_NICE or an rtprio limit). Threads it starts later inherit it."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))
+        return True
+    except (AttributeError, OSError, ValueError):
+        return False
 
 
 def pin_this_thread(cpus):
