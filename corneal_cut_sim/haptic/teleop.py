@@ -7,7 +7,6 @@ for the FE. ROS-free: the node calls it from its subscription callback.
 import threading
 import time
 
-from corneal_cut_sim.haptic.guard import OK
 from corneal_cut_sim.node_checks import PoseRejected
 
 
@@ -58,10 +57,6 @@ class TeleopCore:
         """Stale-input check (timer): the wrench (6,) to publish now, or None."""
         with self._lock:
             return self.guard.tick(self.clock())
-
-    @property
-    def ok(self):
-        return self.guard.state == OK
 
     def model_age_s(self):
         m = self.worker.model
