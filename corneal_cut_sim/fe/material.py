@@ -34,8 +34,10 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from corneal_cut_sim.fe import lanes
 from corneal_cut_sim.fe.eig3 import eigh3
 from corneal_cut_sim.fe.errors import FEInputError
+from corneal_cut_sim.fe.lanes import FASTMATH
 
 KAPPA = {"paper": 2.0 / 3.0, "von_mises": math.sqrt(2.0) / 3.0}
 
@@ -169,53 +171,33 @@ class CorneaMaterial:
         return p
 
 
-@njit(cache=True)
-def hencky_stress(f00, f01, f02, f10, f11, f12, f20, f21, f22, p, frame):
-    """Second Piola-Kirchhoff stress of the material at deformation gradient F.
-
-    F given row-major (f_iJ), p the parameter vector, frame (9,) the principal directions of C
-    (columns, row-major 3x3): read as the warm start of the eigen-solver and overwritten with
-    the new ones. Returns
-    (S00, S11, S22, S01, S02, S12, W, sigma_vm, G_tangent, M_wave, detF, lambda_min, eps_vm):
-    S in Pa, W strain energy per reference volume (J/m^3), sigma_vm von Mises Cauchy stress (Pa),
-    G_tangent the current tangent shear modulus (Pa) for the stable step, lambda_min the
-    smallest principal stretch. M_wave (Pa) is the P-wave modulus for the stable step, eps_vm the
-    von Mises equivalent Hencky strain.
+@njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
+def principal_response(w0, w1, w2, n00, n10, n20, n01, n11, n21, n02, n12, n22, det, p):
+    """The material's response from the eigenvalues w (3,) of C and its unit eigenvectors
+    (n0k, n1k, n2k) of wk, det = det F > 0, p the parameter vector. Branch-free (the
+    vectorised kernel runs it across lanes). Returns
+    (S00, S11, S22, S01, S02, S12, W, sigma_vm, G_tangent, M_wave, lambda_min, eps_vm) as
+    :func:`hencky_stress`.
     """
     a, b, r, kb = p[0], p[1], p[2], p[3]
-    det = (f00 * (f11 * f22 - f12 * f21) - f01 * (f10 * f22 - f12 * f20)
-           + f02 * (f10 * f21 - f11 * f20))
-    c00 = f00 * f00 + f10 * f10 + f20 * f20
-    c11 = f01 * f01 + f11 * f11 + f21 * f21
-    c22 = f02 * f02 + f12 * f12 + f22 * f22
-    c01 = f00 * f01 + f10 * f11 + f20 * f21
-    c02 = f00 * f02 + f10 * f12 + f20 * f22
-    c12 = f01 * f02 + f11 * f12 + f21 * f22
-    if det <= 0.0:
-        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, det, 0.0, 0.0
-    w0, w1, w2, n00, n10, n20, n01, n11, n21, n02, n12, n22 = eigh3(
-        c00, c01, c02, c11, c12, c22, frame[0], frame[3], frame[6], frame[1], frame[4], frame[7],
-        frame[2], frame[5], frame[8])
-    frame[0], frame[3], frame[6] = n00, n10, n20
-    frame[1], frame[4], frame[7] = n01, n11, n21
-    frame[2], frame[5], frame[8] = n02, n12, n22
-    h0, h1, h2 = 0.5 * math.log(w0), 0.5 * math.log(w1), 0.5 * math.log(w2)
+    h0, h1, h2 = 0.5 * lanes.log(w0), 0.5 * lanes.log(w1), 0.5 * lanes.log(w2)
     trh = h0 + h1 + h2
     d0, d1, d2 = h0 - trh / 3.0, h1 - trh / 3.0, h2 - trh / 3.0
     evm = math.sqrt(2.0 / 3.0 * (d0 * d0 + d1 * d1 + d2 * d2))
-    x = b * r * evm
     br = b * r
-    ex = math.exp(x)
+    x = br * evm
+    ex, em1 = lanes.exp_expm1(x)
     iex = 1.0 / ex
-    em1 = math.expm1(x) if x < 1e-2 else ex - 1.0
-    if x < 1e-8:
-        ratio = a * br * (1.0 + 0.5 * x)  # W_d'(evm) / evm
-        wd = 0.5 * a * br * evm * evm
-        shx = 1.0 + x * x / 6.0  # sinh(x) / x
-    else:
-        ratio = a * em1 / evm
-        wd = a / br * (em1 - x)
-        shx = 1.0 + x * x / 6.0 * (1.0 + x * x / 20.0) if x < 1e-3 else 0.5 * (ex - iex) / x
+    tiny = x < 1e-8
+    evm_s = max(evm, 1e-300)
+    x_s = max(x, 1e-300)
+    # W_d'(evm) / evm and W_d; series below x = 1e-8
+    ratio = a * br * (1.0 + 0.5 * x) if tiny else a * em1 / evm_s
+    wd = 0.5 * a * br * evm * evm if tiny else a / br * (em1 - x)
+    # sinh(x) / x, its series below x = 1e-3
+    sh_series = 1.0 + x * x / 6.0 * (1.0 + x * x / 20.0)
+    sh_closed = 0.5 * (ex - iex) / x_s
+    shx = sh_series if x < 1e-3 else sh_closed
     chx = 0.5 * (ex + iex)
     # dW/d evm / evm, including the volumetric coupling K0/2 d cosh/d evm (ln J)^2
     dw_over_e = ratio + 0.5 * kb * br * br * shx * trh * trh
@@ -236,4 +218,42 @@ def hencky_stress(f00, f01, f02, f10, f11, f12, f20, f21, f22, p, frame):
     lam_min = math.sqrt(min(w0, min(w1, w2)))
     # P-wave modulus of the current state for the stable step: K(eps) + 4/3 G_tangent
     m_wave = kcur + 4.0 / 3.0 * g_tan
-    return S00, S11, S22, S01, S02, S12, energy, sig_eq / det, g_tan, m_wave, det, lam_min, evm
+    return S00, S11, S22, S01, S02, S12, energy, sig_eq / det, g_tan, m_wave, lam_min, evm
+
+
+@njit(cache=True, inline="always", fastmath=FASTMATH)
+def right_cauchy_green(f00, f01, f02, f10, f11, f12, f20, f21, f22):
+    """(det F, C00, C11, C22, C01, C02, C12) of F given row-major."""
+    det = (f00 * (f11 * f22 - f12 * f21) - f01 * (f10 * f22 - f12 * f20)
+           + f02 * (f10 * f21 - f11 * f20))
+    return (det, f00 * f00 + f10 * f10 + f20 * f20, f01 * f01 + f11 * f11 + f21 * f21,
+            f02 * f02 + f12 * f12 + f22 * f22, f00 * f01 + f10 * f11 + f20 * f21,
+            f00 * f02 + f10 * f12 + f20 * f22, f01 * f02 + f11 * f12 + f21 * f22)
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def hencky_stress(f00, f01, f02, f10, f11, f12, f20, f21, f22, p, frame):
+    """Second Piola-Kirchhoff stress of the material at deformation gradient F.
+
+    F given row-major (f_iJ), p the parameter vector, frame (9,) the principal directions of C
+    (columns, row-major 3x3): read as the warm start of the eigen-solver and overwritten with
+    the new ones. Returns
+    (S00, S11, S22, S01, S02, S12, W, sigma_vm, G_tangent, M_wave, detF, lambda_min, eps_vm):
+    S in Pa, W strain energy per reference volume (J/m^3), sigma_vm von Mises Cauchy stress (Pa),
+    G_tangent the current tangent shear modulus (Pa) for the stable step, lambda_min the
+    smallest principal stretch. M_wave (Pa) is the P-wave modulus for the stable step, eps_vm the
+    von Mises equivalent Hencky strain. All zero but detF where det F <= 0.
+    """
+    det, c00, c11, c22, c01, c02, c12 = right_cauchy_green(f00, f01, f02, f10, f11, f12, f20,
+                                                           f21, f22)
+    if det <= 0.0:
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, det, 0.0, 0.0
+    w0, w1, w2, n00, n10, n20, n01, n11, n21, n02, n12, n22 = eigh3(
+        c00, c01, c02, c11, c12, c22, frame[0], frame[3], frame[6], frame[1], frame[4], frame[7],
+        frame[2], frame[5], frame[8])
+    frame[0], frame[3], frame[6] = n00, n10, n20
+    frame[1], frame[4], frame[7] = n01, n11, n21
+    frame[2], frame[5], frame[8] = n02, n12, n22
+    S00, S11, S22, S01, S02, S12, energy, svm, g_tan, m_wave, lam_min, evm = principal_response(
+        w0, w1, w2, n00, n10, n20, n01, n11, n21, n02, n12, n22, det, p)
+    return S00, S11, S22, S01, S02, S12, energy, svm, g_tan, m_wave, det, lam_min, evm

@@ -1,0 +1,127 @@
+"""Branch-free scalar building blocks for kernels that LLVM vectorises across a block of lanes.
+
+A vectorised kernel runs its work in short loops over ``LANES`` elements (the lane loop
+innermost). LLVM widens such a loop into SIMD code only if its body has no calls it cannot
+widen and no stores that may alias its loads: so exp and log are written here as polynomials
+on the float's bits (no libm call; accurate to about 1 ulp), and a kernel keeps its
+intermediate lane arrays on the stack (:func:`stack_f64`, wrapped by ``numba.carray``), which LLVM knows does not alias
+the kernel's arguments.
+"""
+import math
+
+import numpy as np
+from llvmlite import ir
+from numba import njit, types
+from numba.core import cgutils
+from numba.extending import intrinsic
+
+#: lanes of a block: 8 doubles, one AVX-512 register
+LANES = 8
+#: fast-math flags of the vectorised kernels: contraction into FMAs, no reassociation (the
+#: compensated sums of exp and log stay as written, and results do not depend on the thread
+#: partition)
+FASTMATH = {"contract", "nsz", "arcp"}
+
+_LN2_HI = 6.93147180369123816490e-01  # ln 2 with its low 32 bits zero: k * _LN2_HI is exact
+_LN2_LO = 1.90821492927058770002e-10  # ln 2 - _LN2_HI
+_INV_LN2 = 1.4426950408889634
+_SQRT2 = 1.4142135623730951
+_MANT = 0x000FFFFFFFFFFFFF
+_ONE_BITS = 0x3FF0000000000000
+
+
+@intrinsic
+def _bits(typingctx, x):
+    """The int64 bit pattern of a float64."""
+    sig = types.int64(types.float64)
+
+    def impl(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.IntType(64))
+    return sig, impl
+
+
+@intrinsic
+def _from_bits(typingctx, i):
+    """The float64 of an int64 bit pattern."""
+    sig = types.float64(types.int64)
+
+    def impl(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.DoubleType())
+    return sig, impl
+
+
+@intrinsic
+def stack_f64(typingctx, n):
+    """Pointer to n (a literal int) float64 on the calling function's stack."""
+    if not isinstance(n, types.IntegerLiteral):
+        return None
+    sig = types.CPointer(types.float64)(n)
+
+    def impl(context, builder, signature, args):
+        size = context.get_constant(types.intp, signature.args[0].literal_value)
+        return cgutils.alloca_once(builder, ir.DoubleType(), size=size)
+    return sig, impl
+
+
+@intrinsic
+def stack_i64(typingctx, n):
+    """Pointer to n (a literal int) int64 on the calling function's stack."""
+    if not isinstance(n, types.IntegerLiteral):
+        return None
+    sig = types.CPointer(types.int64)(n)
+
+    def impl(context, builder, signature, args):
+        size = context.get_constant(types.intp, signature.args[0].literal_value)
+        return cgutils.alloca_once(builder, ir.IntType(64), size=size)
+    return sig, impl
+
+
+# coefficients 2 / (2k + 1), k = 1..10, of log(1 + f) = 2 s + s R(s^2), s = f / (2 + f):
+# the truncation error is below 1e-17 relative for |s| <= 3 - 2 sqrt(2)
+_LG = tuple(2.0 / (2 * k + 1) for k in range(1, 11))
+# 1 / k!, k = 2..13, for expm1(r) on |r| <= ln(2) / 2 (truncation below 1e-17 relative)
+_EX = tuple(1.0 / math.factorial(k) for k in range(2, 14))
+
+
+@njit(inline="always", fastmath=FASTMATH, error_model="numpy")
+def log(x):
+    """Natural log of a positive normal float64 (fdlibm's reduction; about 1 ulp)."""
+    b = _bits(x)
+    k = (b >> 52) - 1023
+    m = _from_bits((b & _MANT) | _ONE_BITS)  # x = 2^k m, m in [1, 2)
+    big = m > _SQRT2
+    m = 0.5 * m if big else m
+    kf = float(k) + (1.0 if big else 0.0)
+    f = m - 1.0
+    s = f / (2.0 + f)
+    z = s * s
+    r = z * (_LG[0] + z * (_LG[1] + z * (_LG[2] + z * (_LG[3] + z * (_LG[4] + z * (
+        _LG[5] + z * (_LG[6] + z * (_LG[7] + z * (_LG[8] + z * _LG[9])))))))))
+    hfsq = 0.5 * f * f
+    return kf * _LN2_HI - ((hfsq - (s * (hfsq + r) + kf * _LN2_LO)) - f)
+
+
+@njit(inline="always", fastmath=FASTMATH, error_model="numpy")
+def exp_expm1(x):
+    """(exp(x), exp(x) - 1) of a float64, x clamped to [-700, 700]; expm1 keeps its relative
+    accuracy as x -> 0 (about 1 ulp both)."""
+    x = min(max(x, -700.0), 700.0)
+    kf = np.floor(x * _INV_LN2 + 0.5)
+    r = (x - kf * _LN2_HI) - kf * _LN2_LO  # |r| <= ln(2) / 2
+    p = r + r * r * (_EX[0] + r * (_EX[1] + r * (_EX[2] + r * (_EX[3] + r * (_EX[4] + r * (
+        _EX[5] + r * (_EX[6] + r * (_EX[7] + r * (_EX[8] + r * (_EX[9] + r * (
+            _EX[10] + r * _EX[11])))))))))))  # expm1(r)
+    two_k = _from_bits((np.int64(kf) + 1023) << 52)
+    return two_k + two_k * p, two_k * p + (two_k - 1.0)
+
+
+@intrinsic
+def scalar_index(typingctx, i):
+    """i unchanged, through an empty inline asm: LLVM keeps the loop that uses it scalar (for
+    the node gathers, where scalar loads beat SIMD gathers)."""
+    sig = types.int64(types.int64)
+
+    def impl(context, builder, signature, args):
+        fnty = ir.FunctionType(ir.IntType(64), [ir.IntType(64)])
+        return builder.asm(fnty, "", "=r,0", [args[0]], side_effect=False)
+    return sig, impl
