@@ -2,8 +2,9 @@
 
 Allocation-free so that it can run inside the element loop of the force kernel. The kernel
 warm-starts it from the element's eigenvectors of the previous step: C rotated into that frame
-is diagonal to O(strain increment), so one or two sweeps of near-identity rotations usually converge. The vectorised kernel runs
-the same sweep on a block of lanes until every lane has converged.
+is diagonal to O(strain increment), so one or two sweeps of near-identity rotations usually
+converge. The rotations are branch-free: the vectorised kernel runs the same sweep on a block of
+lanes until every lane has converged.
 """
 import math
 
