@@ -43,7 +43,13 @@ _FE = 55      # 24: element forces (a, i) row-major
 _ALIVE = 79   # 1.0 where the element is live
 _WQ = 80      # quadrature weight times det J
 _HG = 81      # hourglass stiffness over the tangent shear modulus
-_NROWS = 82
+_RHO = 82     # density
+_H = 83       # stable-step length
+_DMG = 84     # damage before this step
+_EPS0 = 85    # failure onset strain (< 0: none)
+_EHG = 86     # hourglass energy
+_DT = 87      # critical step
+_NROWS = 88
 # frames[e, 0] (row-major) in the order of the _V rows (columns of V)
 _FRAME_ORDER = (0, 3, 6, 1, 4, 7, 2, 5, 8)
 _NSCRATCH = _NROWS * LANES
@@ -131,6 +137,10 @@ def _block(e0, X, conn, dndx, wdet, gamma, hg_scale, char_len, rho_e, params, ep
         s[_ALIVE, l] = 1.0 if alive[e] != 0 else 0.0
         s[_WQ, l] = wdet[e, 0]
         s[_HG, l] = hg_scale[e]
+        s[_RHO, l] = rho_e[e]
+        s[_H, l] = char_len[e]
+        s[_DMG, l] = dmg[e]
+        s[_EPS0, l] = eps0[e]
     # C, rotated into the warm-start frame (identity C where the element is dead or inverted)
     for l in range(LANES):
         det, c00, c11, c22, c01, c02, c12 = right_cauchy_green(
@@ -193,18 +203,35 @@ def _block(e0, X, conn, dndx, wdet, gamma, hg_scale, char_len, rho_e, params, ep
         s[_MW, l] = mw * ok
         s[_EVM, l] = evq * ok
         s[_LAM, l] = min(lam * ok, 1.0)
-    # failure and damage, element by element
+    # failure and damage: 1 - damage, element by element only where a lane is inverted, has
+    # failed or reaches the failure stress
+    n_hard = 0
+    for l in range(LANES):
+        live = s[_ALIVE, l] != 0.0
+        s[_KEEP, l] = (1.0 - s[_DMG, l]) if live else 0.0
+        n_hard += ((s[_EPS0, l] >= 0.0) | (s[_SVM, l] >= fail_stress)
+                   | ((s[_OK, l] == 0.0) & live))
     n_inv = 0
     first_inv = ne
+    if n_hard > 0:
+        for l in range(LANES):
+            e = e0 + l
+            if e < ne and alive[e] != 0:
+                if s[_OK, l] == 0.0:
+                    n_inv += 1
+                    first_inv = min(first_inv, e)
+                s[_KEEP, l] = _damage(e, s[_SVM, l], s[_EVM, l], fail_stress, eps_f, eps0, dmg)
+    # the damage applied: hourglass and stored energy, stress, the critical step
     for l in range(LANES):
-        e = e0 + l
-        keep = 0.0
-        if e < ne and alive[e] != 0:
-            if s[_OK, l] == 0.0:
-                n_inv += 1
-                first_inv = min(first_inv, e)
-            keep = _damage(e, s[_SVM, l], s[_EVM, l], fail_stress, eps_f, eps0, dmg)
-        s[_KEEP, l] = keep
+        keep = s[_KEEP, l]
+        q2 = 0.0
+        for r in range(12):
+            q2 += s[_Q + r, l] * s[_Q + r, l]
+        ehg = 0.5 * s[_HG, l] * s[_GT, l] * q2
+        s[_EHG, l] = ehg
+        s[_EN, l] = (s[_EN, l] + ehg) * keep
+        s[_SVM, l] = s[_SVM, l] * keep
+        s[_DT, l] = _critical_step(s[_MW, l] * keep, s[_LAM, l], s[_RHO, l], s[_H, l])
     # forces: fe_a = (P dN_a/dX + k sum_m gamma_ma q_m) (1 - damage), k = hg_scale G_tangent
     for a in range(8):
         for l in range(LANES):
@@ -242,19 +269,12 @@ def _block(e0, X, conn, dndx, wdet, gamma, hg_scale, char_len, rho_e, params, ep
             fe[e, a, 1] = f1
             fe[e, a, 2] = f2
             work_new += f0 * v[n, 0] + f1 * v[n, 1] + f2 * v[n, 2]
-        k = hg_scale[e] * s[_GT, l]
-        q2 = 0.0
-        for r in range(12):
-            q2 += s[_Q + r, l] * s[_Q + r, l]
-        ehg = 0.5 * k * q2
-        e_hg += ehg
-        keep = s[_KEEP, l]
+        e_hg += s[_EHG, l]
         e_int[e] += 0.5 * dt_prev * (s[_WOLD, l] + work_new)
-        e_strain[e] = (s[_EN, l] + ehg) * keep
-        sig_vm[e] = s[_SVM, l] * keep
-        dte = _critical_step(s[_MW, l] * keep, s[_LAM, l], rho_e[e], char_len[e])
-        dt_e[e] = dte
-        dt_min = min(dt_min, dte)
+        e_strain[e] = s[_EN, l]
+        sig_vm[e] = s[_SVM, l]
+        dt_e[e] = s[_DT, l]
+        dt_min = min(dt_min, s[_DT, l])
     return dt_min, n_inv, first_inv, e_hg
 
 
