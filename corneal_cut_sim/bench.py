@@ -69,24 +69,29 @@ def _solver(n_elems):
 
 
 def _time(fn, min_time=0.5):
+    """Seconds per call of fn: the fastest of the calls made over min_time (s), after a warm-up
+    call; the fastest is the one the other processes on a shared machine disturbed least."""
     fn()  # warm up / compile
-    n, t = 0, 0.0
-    t0 = time.perf_counter()
-    while t < min_time:
+    best = math.inf
+    t_end = time.perf_counter() + min_time
+    while True:
+        t0 = time.perf_counter()
         fn()
-        n += 1
-        t = time.perf_counter() - t0
-    return t / n
+        t1 = time.perf_counter()
+        best = min(best, t1 - t0)
+        if t1 >= t_end:
+            return best
 
 
 def run(sizes=(2000, 10000, 80000), threads=(1, 2), min_time=0.5, progress=None):
-    """Measure; returns {'results': [{elements, threads, element_steps_per_s, bare_kernel_...}]}."""
+    """Measure; returns {'results': [{elements, threads, element_steps_per_s, bare_kernel_...}]}.
+    Each rate is from the fastest call (of s.step(steps), of the bare kernel) over min_time."""
     results = []
     for ne_nominal in sizes:
         s = _solver(ne_nominal)
         m = s.model
         ne = m.mesh.n_elems
-        steps = max(2, int(2e6 / ne))
+        steps = max(2, int(2e5 / ne))  # a call of about 2e5 element-steps
         fe = np.zeros((ne, 8, 3))
         dndx = np.ascontiguousarray(m.dndx[:, 0])
         vol = m.volume.copy()
