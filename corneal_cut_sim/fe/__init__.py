@@ -4,9 +4,11 @@ Modules, one job each:
     hex8       reference element: numbering, shape functions, quadrature, hourglass vectors
     mesh       HexMesh container, structured generators, facet extraction, quality checks
     material   exponential corneal material (paper Eq. 1-3) on the Hencky strain
-    eig3       symmetric 3x3 eigen-decomposition (scalar Jacobi, allocation-free)
-    kernels    element force + hourglass + damage, CSR gather, follower pressure, rigid-body
-               contact with friction, element deletion
+    eig3       symmetric 3x3 eigen-decomposition (branch-free Jacobi, allocation-free)
+    lanes      branch-free exp, log and stack scratch for kernels vectorised across lanes
+    element_kernel  element force + hourglass + damage (vectorised over blocks of lanes)
+    kernels    CSR gather, follower pressure, rigid-body contact with friction, element
+               deletion; re-exports element_forces
     bundles    the stepper's arguments as named tuples: ModelArrays, State, Controls
     stepper    the central-difference time loop in named phases (one numba call advances to
                t_end)

@@ -5,8 +5,8 @@ One-point elements (nq == 1, with Flanagan-Belytschko hourglass control) run vec
 of ``lanes.LANES`` consecutive elements, each stage a short loop over the block's lanes that LLVM
 widens into SIMD code. Node data are gathered into a block-local structure-of-arrays scratch
 on the stack (deformation gradient, hourglass modes, the warm-start frame: scalar loads, which
-beat SIMD gathers on this hardware), C is rotated into that frame, the Jacobi
-sweeps run on the whole block until every lane has converged, the material
+beat SIMD gathers on this hardware), C is rotated into that frame, the Jacobi sweeps run on
+the whole block until every lane has converged, the material
 (:func:`material.principal_response`, branch-free with the polynomial exp and log of
 :mod:`lanes`) and the forces follow lane by lane, and the block's results are scattered back
 to the element arrays. A block's results depend on its elements only, so any thread partition
