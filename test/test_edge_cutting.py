@@ -156,7 +156,7 @@ def _drive_one_point(rise, release, spacing, samples=20001):
     for t in ts:
         f_ext, wrench = np.zeros_like(x), np.zeros((1, 6))
         add_embedded_contact(m.conn, m.cut_law, m.cut_k, m.body_ptr, m.plane_cuts, 0.0, 1e-6,
-                             *one, seeded.node_k, npts,
+                             one[0], np.array([0, 1]), one[1], one[2], seeded.node_k, npts,
                              x, np.zeros_like(x), mass, t, alive, wp, wn, vel, tip0[None].copy(),
                              clock, dmg, cut, gmax, ncut, f_ext, wrench, en)
         force.append(wrench[0, :3].copy())

@@ -85,7 +85,8 @@ class State(NamedTuple):
     f_ext: np.ndarray        # (nn, 3) N
     react: np.ndarray        # (nbc,) N reactions at the prescribed dofs
     # cut points (seeded on the blade's mid-plane when it meets the tissue, fe.cut_points)
-    cpt_elem: np.ndarray     # (np,) element of each point
+    cpt_elem: np.ndarray     # (np,) element of each point, an element's points consecutive
+    cpt_run: np.ndarray      # (nr+1,) runs of points sharing an element (cut_points.element_runs)
     cpt_n: np.ndarray        # (np, 8) its shape-function values
     cpt_gated: np.ndarray    # (np,) uint8, 1 in the posterior layer (cut after the puncture)
     cpt_node_k: np.ndarray   # (nn,) N/m contact stiffness each node sees through the points

@@ -19,12 +19,15 @@ from corneal_cut_sim.fe.hex8 import XI
 
 
 class CutPoints(NamedTuple):
-    """elem (np,) element of each point; n (np, 8) its shape-function values; gated (np,)
+    """elem (np,) element of each point, the points of an element consecutive; run (nr+1,) the
+    runs of points sharing an element, points run[r] .. run[r+1]-1 (the contact's broad phase
+    tests an element once for them all); n (np, 8) their shape-function values; gated (np,)
     uint8, 1 for a point of the posterior layer (cut only after the puncture); node_k (nn,)
     N/m the contact stiffness each node can see through the points; npts (ne,) the points on
     each element's section (its damage is the cut fraction of them)."""
 
     elem: np.ndarray
+    run: np.ndarray
     n: np.ndarray
     gated: np.ndarray
     node_k: np.ndarray
@@ -33,8 +36,14 @@ class CutPoints(NamedTuple):
 
 def empty_cut_points(n_nodes, n_elems):
     """No points (before the blade meets the tissue)."""
-    return CutPoints(np.zeros(0, np.int64), np.zeros((0, 8)), np.zeros(0, np.uint8),
-                     np.zeros(n_nodes), np.zeros(n_elems, np.int64))
+    return CutPoints(np.zeros(0, np.int64), np.zeros(1, np.int64), np.zeros((0, 8)),
+                     np.zeros(0, np.uint8), np.zeros(n_nodes), np.zeros(n_elems, np.int64))
+
+
+def element_runs(elem):
+    """(nr+1,) starts of the runs of equal consecutive entries of elem (np,), and np."""
+    starts = np.flatnonzero(np.diff(elem)) + 1
+    return np.concatenate([[0], starts, [elem.size]]).astype(np.int64)
 
 
 def _jitter(i, j, salt):
@@ -123,7 +132,8 @@ def seed_cut_points(x, conn, elems, alive, origin, e_a, e_b, spacing, k_point,
         gated[layer_depth(pos) < layer_m] = 1
     node_k = np.zeros(nn)
     np.add.at(node_k, conn[elem], k_point * n)
-    return CutPoints(elem, n, gated, node_k, np.bincount(elem, minlength=ne).astype(np.int64))
+    return CutPoints(elem, element_runs(elem), n, gated, node_k,
+                     np.bincount(elem, minlength=ne).astype(np.int64))
 
 
 def depth_above(x, quads):

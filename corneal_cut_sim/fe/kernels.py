@@ -361,15 +361,44 @@ def check_breach(layer_load, breach_force, clock):
         clock[CK_BREACHED] = 1.0
 
 
+#: an element is outside a body when all its nodes are this far (m) outside one of its planes:
+#: far above the rounding of a point's position sum_a N_a x_a (~1e-17 m), so the points it
+#: skips are exactly those the narrow phase would find outside
+BROAD_MARGIN_M = 1e-12
+
+
+@njit(cache=True, inline="always")
+def _element_outside(conn, e, x, lo, hi, plane_p, plane_n, s0, s1, s2):
+    """True if all 8 nodes of element e lie more than BROAD_MARGIN_M outside one of the planes
+    lo..hi-1 (shifted by (s0, s1, s2) m) of a convex body: then so does every point of the
+    element (its positions are convex combinations of the nodes'), and none is in the body."""
+    for j in range(lo, hi):
+        out = True
+        for a in range(8):
+            n = conn[e, a]
+            g = ((x[n, 0] - plane_p[j, 0] - s0) * plane_n[j, 0]
+                 + (x[n, 1] - plane_p[j, 1] - s1) * plane_n[j, 1]
+                 + (x[n, 2] - plane_p[j, 2] - s2) * plane_n[j, 2])
+            if g <= BROAD_MARGIN_M:
+                out = False
+                break
+        if out:
+            return True
+    return False
+
+
 @njit(cache=True)
 def add_embedded_contact(conn, cut_law, k_pt, body_ptr, plane_cuts, mu, v_eps,
-                         cpt_elem, cpt_n, cpt_gated, cpt_node_k, elem_npts,
+                         cpt_elem, cpt_run, cpt_n, cpt_gated, cpt_node_k, elem_npts,
                          x, v, mass, t, alive, plane_p, plane_n, body_v, body_ref, clock,
                          dmg, cpt_cut, cpt_gmax, elem_ncut, f_ext, body_wrench, en):
     """Penalty contact of the cut points (fe.cut_points) with the rigid convex bodies, and
     their cutting at the blade's edges: fracture, a cohesive law per unit area.
 
-    Point p sits in element cpt_elem[p] at shape-function values cpt_n[p] (8,); its position is
+    Point p sits in element cpt_elem[p] at shape-function values cpt_n[p] (8,); the points of
+    an element come in runs, cpt_run (nr+1,) (fe.cut_points.element_runs), and a broad phase
+    skips a run for each body its element lies outside (:func:`_element_outside`): exact, the
+    points skipped are those found outside point by point. Its position is
     sum_a N_a x_a, and its contact force (the law of :func:`add_rigid_contact`, stiffness k_pt
     N/m) is spread to the element's nodes by the same N_a. A point pushed by a cutting plane
     (plane_cuts[j] = 1) follows a triangular cohesive law in its penetration g from first
@@ -392,64 +421,80 @@ def add_embedded_contact(conn, cut_law, k_pt, body_ptr, plane_cuts, mu, v_eps,
     cap = cut_law[0]
     d_c = cut_law[1]
     d_u = cut_law[2]
-    for p in range(cpt_elem.shape[0]):
-        e = cpt_elem[p]
-        if alive[e] == 0 or cpt_cut[p] != 0:
+    for r in range(cpt_run.shape[0] - 1):
+        e = cpt_elem[cpt_run[r]]
+        if alive[e] == 0:
             continue
-        px, py, pz = 0.0, 0.0, 0.0
-        for a in range(8):
-            na = cpt_n[p, a]
-            n = conn[e, a]
-            px += na * x[n, 0]
-            py += na * x[n, 1]
-            pz += na * x[n, 2]
+        # broad phase: bit b of near for a body the element may reach (all of them past 62)
+        near = 0
         for b in range(nbody):
-            s0, s1, s2 = body_v[b, 0] * t, body_v[b, 1] * t, body_v[b, 2] * t
-            g_best, j_best = _least_penetrated(px, py, pz, body_ptr[b], body_ptr[b + 1], plane_p,
-                                               plane_n, s0, s1, s2, False, plane_cuts)
-            if j_best < 0:
+            if b >= 62 or not _element_outside(conn, e, x, body_ptr[b], body_ptr[b + 1],
+                                               plane_p, plane_n, body_v[b, 0] * t,
+                                               body_v[b, 1] * t, body_v[b, 2] * t):
+                near |= 1 << min(b, 62)
+        if near == 0:
+            continue
+        for p in range(cpt_run[r], cpt_run[r + 1]):
+            if cpt_cut[p] != 0:
                 continue
-            if cpt_gmax[p] > 0.0:
-                # engaged by an edge: it stays on the least penetrated cutting plane until cut
-                g_best, j_best = _least_penetrated(px, py, pz, body_ptr[b], body_ptr[b + 1],
-                                                   plane_p, plane_n, s0, s1, s2, True, plane_cuts)
-                if j_best < 0:  # a body without cutting planes
-                    continue
-            fn = -k_pt * g_best
-            if cpt_gated[p] != 0 and not breached:
-                layer_load += fn  # the blade pushes the intact layer
-            elif plane_cuts[j_best] != 0:
-                # triangular cohesive law: up to the cap at d_c, then down to zero at d_u;
-                # unloading along the secant; cut at d_u
-                pen = -g_best
-                gm = max(cpt_gmax[p], pen)
-                cpt_gmax[p] = gm
-                if gm >= d_u:
-                    cpt_cut[p] = 1
-                    elem_ncut[e] += 1
-                    dmg[e] = max(dmg[e], min(1.0, elem_ncut[e] / elem_npts[e]))
-                    en[EN_CUT] += 0.5 * cap * d_u
-                    break
-                env = cap * gm / d_c if gm <= d_c else cap * (d_u - gm) / (d_u - d_c)
-                fn = env * pen / gm
-            r0, r1, r2 = -body_v[b, 0], -body_v[b, 1], -body_v[b, 2]
-            if mu > 0.0:
-                for a in range(8):
-                    na = cpt_n[p, a]
-                    n = conn[e, a]
-                    r0 += na * v[n, 0]
-                    r1 += na * v[n, 1]
-                    r2 += na * v[n, 2]
-            f0, f1, f2 = _with_friction(fn, plane_n[j_best, 0], plane_n[j_best, 1],
-                                        plane_n[j_best, 2], r0, r1, r2, mu, v_eps)
+            px, py, pz = 0.0, 0.0, 0.0
             for a in range(8):
                 na = cpt_n[p, a]
                 n = conn[e, a]
-                f_ext[n, 0] += na * f0
-                f_ext[n, 1] += na * f1
-                f_ext[n, 2] += na * f2
-                if mass[n] > 0.0 and cpt_node_k[n] > 0.0:
-                    dt_c = min(dt_c, 2.0 * math.sqrt(mass[n] / cpt_node_k[n]))
-            _react(body_wrench, b, f0, f1, f2, px - body_ref[b, 0] - s0, py - body_ref[b, 1] - s1,
-                   pz - body_ref[b, 2] - s2)
+                px += na * x[n, 0]
+                py += na * x[n, 1]
+                pz += na * x[n, 2]
+            for b in range(nbody):
+                if (near >> min(b, 62)) & 1 == 0:
+                    continue
+                s0, s1, s2 = body_v[b, 0] * t, body_v[b, 1] * t, body_v[b, 2] * t
+                g_best, j_best = _least_penetrated(px, py, pz, body_ptr[b], body_ptr[b + 1],
+                                                   plane_p, plane_n, s0, s1, s2, False,
+                                                   plane_cuts)
+                if j_best < 0:
+                    continue
+                if cpt_gmax[p] > 0.0:
+                    # engaged by an edge: it stays on the least penetrated cutting plane
+                    g_best, j_best = _least_penetrated(px, py, pz, body_ptr[b], body_ptr[b + 1],
+                                                       plane_p, plane_n, s0, s1, s2, True,
+                                                       plane_cuts)
+                    if j_best < 0:  # a body without cutting planes
+                        continue
+                fn = -k_pt * g_best
+                if cpt_gated[p] != 0 and not breached:
+                    layer_load += fn  # the blade pushes the intact layer
+                elif plane_cuts[j_best] != 0:
+                    # triangular cohesive law: up to the cap at d_c, then down to zero at d_u;
+                    # unloading along the secant; cut at d_u
+                    pen = -g_best
+                    gm = max(cpt_gmax[p], pen)
+                    cpt_gmax[p] = gm
+                    if gm >= d_u:
+                        cpt_cut[p] = 1
+                        elem_ncut[e] += 1
+                        dmg[e] = max(dmg[e], min(1.0, elem_ncut[e] / elem_npts[e]))
+                        en[EN_CUT] += 0.5 * cap * d_u
+                        break
+                    env = cap * gm / d_c if gm <= d_c else cap * (d_u - gm) / (d_u - d_c)
+                    fn = env * pen / gm
+                r0, r1, r2 = -body_v[b, 0], -body_v[b, 1], -body_v[b, 2]
+                if mu > 0.0:
+                    for a in range(8):
+                        na = cpt_n[p, a]
+                        n = conn[e, a]
+                        r0 += na * v[n, 0]
+                        r1 += na * v[n, 1]
+                        r2 += na * v[n, 2]
+                f0, f1, f2 = _with_friction(fn, plane_n[j_best, 0], plane_n[j_best, 1],
+                                            plane_n[j_best, 2], r0, r1, r2, mu, v_eps)
+                for a in range(8):
+                    na = cpt_n[p, a]
+                    n = conn[e, a]
+                    f_ext[n, 0] += na * f0
+                    f_ext[n, 1] += na * f1
+                    f_ext[n, 2] += na * f2
+                    if mass[n] > 0.0 and cpt_node_k[n] > 0.0:
+                        dt_c = min(dt_c, 2.0 * math.sqrt(mass[n] / cpt_node_k[n]))
+                _react(body_wrench, b, f0, f1, f2, px - body_ref[b, 0] - s0, py - body_ref[b, 1] - s1,
+                       pz - body_ref[b, 2] - s2)
     return dt_c, layer_load

@@ -54,7 +54,7 @@ class ExplicitSolver:
             dt_e=np.full(ne, np.inf), dmg=np.zeros(ne), eps0=np.full(ne, -1.0),
             f_int=np.zeros((nn, 3)), f_int_prev=np.zeros((nn, 3)), f_ext=np.zeros((nn, 3)),
             react=np.zeros(m.bc_dofs.size),
-            cpt_elem=np.zeros(0, np.int64), cpt_n=np.zeros((0, 8)),
+            cpt_elem=np.zeros(0, np.int64), cpt_run=np.zeros(1, np.int64), cpt_n=np.zeros((0, 8)),
             cpt_gated=np.zeros(0, np.uint8), cpt_node_k=np.zeros(nn),
             elem_npts=np.zeros(ne, np.int64), cpt_cut=np.zeros(0, dtype=np.uint8),
             cpt_gmax=np.zeros(0), elem_ncut=np.zeros(ne, dtype=np.int64),
@@ -128,7 +128,7 @@ class ExplicitSolver:
     def _set_cut_points(self, pts):
         npt = pts.elem.size
         self.state = self.state._replace(
-            cpt_elem=pts.elem, cpt_n=pts.n, cpt_gated=pts.gated, cpt_node_k=pts.node_k,
+            cpt_elem=pts.elem, cpt_run=pts.run, cpt_n=pts.n, cpt_gated=pts.gated, cpt_node_k=pts.node_k,
             elem_npts=pts.npts, cpt_cut=np.zeros(npt, np.uint8), cpt_gmax=np.zeros(npt))
 
     # -- stepping -------------------------------------------------------------------------

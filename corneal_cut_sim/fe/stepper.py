@@ -168,7 +168,7 @@ def contact(m, d, t):
             # Model
             m.conn, m.cut_law, m.cut_k, m.body_ptr, m.plane_cuts, m.friction, m.friction_v_eps,
             # Data in
-            d.cpt_elem, d.cpt_n, d.cpt_gated, d.cpt_node_k, d.elem_npts,
+            d.cpt_elem, d.cpt_run, d.cpt_n, d.cpt_gated, d.cpt_node_k, d.elem_npts,
             d.x, d.v, d.mass, t, d.alive, d.plane_p, d.plane_n, d.body_v, d.body_ref, d.clock,
             # Data out
             d.dmg, d.cpt_cut, d.cpt_gmax, d.elem_ncut, d.f_ext, d.body_wrench, d.en)
