@@ -12,26 +12,72 @@ reactions) -> energies and x^{n+1} = x^n + dt v^{n+1/2}.
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from corneal_cut_sim.fe.kernels import (CK_ALPHA, CK_DT, CK_DTCRIT, CK_STEPS, CK_T,
                                         DT_ABOVE_STABLE, EN_DAMP, EN_EXT, EN_HG, EN_KIN, INVERTED,
                                         MAX_STEPS, NONFINITE, OK, add_embedded_contact,
                                         add_follower_pressure, add_rigid_contact, check_breach,
-                                        delete_failed, element_forces, gather_nodal, interp)
+                                        delete_failed, element_forces, interp)
 
 
-@njit(parallel=True, cache=True)
-def _update_velocity(mass, f_ext, f_int, v, v_old, dt_avg, alpha):
+# The nodal passes are serial and fused: at the node's size (~2k nodes) each is a few
+# microseconds, less than opening a parallel region, and serial sums are the same on any number
+# of threads. Only the element kernel runs in parallel.
+@njit(cache=True)
+def _assemble(fe, node_ptr, node_elem, node_local, mass, dx_prev, f_int, f_int_prev):
+    """f_int (nn, 3) <- the sum of fe (ne, 8, 3) over the (element, local node) pairs of each
+    node (CSR), the last one kept in f_int_prev. Returns the Rayleigh quotient's terms of the
+    last increment dx_prev: (dx . (f_int - f_int_prev) N m, dx . M dx kg m^2)."""
+    num = 0.0
+    den = 0.0
+    for n in range(mass.shape[0]):
+        s0 = s1 = s2 = 0.0
+        for k in range(node_ptr[n], node_ptr[n + 1]):
+            e, a = node_elem[k], node_local[k]
+            s0 += fe[e, a, 0]
+            s1 += fe[e, a, 1]
+            s2 += fe[e, a, 2]
+        f0, f1, f2 = f_int[n, 0], f_int[n, 1], f_int[n, 2]
+        d0, d1, d2 = dx_prev[n, 0], dx_prev[n, 1], dx_prev[n, 2]
+        mn = mass[n]
+        num += d0 * (s0 - f0)
+        den += mn * d0 * d0
+        num += d1 * (s1 - f1)
+        den += mn * d1 * d1
+        num += d2 * (s2 - f2)
+        den += mn * d2 * d2
+        f_int_prev[n, 0], f_int_prev[n, 1], f_int_prev[n, 2] = f0, f1, f2
+        f_int[n, 0], f_int[n, 1], f_int[n, 2] = s0, s1, s2
+    return num, den
+
+
+@njit(cache=True)
+def _reset_loads(f_nodal, lam, dx_prev, f_ext):
+    """f_ext (nn, 3) <- lam f_nodal. Returns the power term f_ext . dx_prev (J) of the loads it
+    replaces."""
+    w = 0.0
+    for n in range(f_ext.shape[0]):
+        w += f_ext[n, 0] * dx_prev[n, 0] + f_ext[n, 1] * dx_prev[n, 1] + f_ext[n, 2] * dx_prev[n, 2]
+        for i in range(3):
+            f_ext[n, i] = f_nodal[n, i] * lam
+    return w
+
+
+@njit(cache=True)
+def _update_velocity(mass, f_ext, f_int, dx_prev, v, v_old, dt_avg, alpha):
     """v <- ((1 - alpha dt/2) v + dt a) / (1 + alpha dt/2); nodes with zero mass stay at rest.
 
-    Keeps v^{n-1/2} in v_old. Returns the damping power sum alpha m v_mid^2 (W).
+    Keeps v^{n-1/2} in v_old. Returns (the damping power sum alpha m v_mid^2 W, the work term
+    f_ext . dx_prev J of the new loads over the last increment).
     """
     c1 = 1.0 - 0.5 * alpha * dt_avg
     c2 = 1.0 / (1.0 + 0.5 * alpha * dt_avg)
     pdamp = 0.0
-    for n in prange(mass.shape[0]):
+    w = 0.0
+    for n in range(mass.shape[0]):
         m = mass[n]
+        w += f_ext[n, 0] * dx_prev[n, 0] + f_ext[n, 1] * dx_prev[n, 1] + f_ext[n, 2] * dx_prev[n, 2]
         for i in range(3):
             vo = v[n, i]
             v_old[n, i] = vo
@@ -42,69 +88,23 @@ def _update_velocity(mass, f_ext, f_int, v, v_old, dt_avg, alpha):
             v[n, i] = vn
             vm = 0.5 * (vo + vn)
             pdamp += alpha * m * vm * vm
-    return pdamp
+    return pdamp, w
 
 
-@njit(parallel=True, cache=True)
-def _kinetic(mass, v, v_old):
-    """Kinetic energy (J) at step n, from v^n = (v^{n-1/2} + v^{n+1/2}) / 2."""
+@njit(cache=True)
+def _kinetic_and_move(mass, v, v_old, x, dt, dx_prev):
+    """Kinetic energy (J) at step n, from v^n = (v^{n-1/2} + v^{n+1/2}) / 2; then
+    x <- x + dt v, keeping the increment in dx_prev (nn, 3)."""
     ke = 0.0
-    for n in prange(mass.shape[0]):
+    for n in range(mass.shape[0]):
         m = mass[n]
         for i in range(3):
             vm = 0.5 * (v[n, i] + v_old[n, i])
             ke += 0.5 * m * vm * vm
-    return ke
-
-
-@njit(parallel=True, cache=True)
-def _dot(a, b):
-    """sum(a * b) of two (nn, 3) arrays."""
-    s = 0.0
-    for n in prange(a.shape[0]):
-        s += a[n, 0] * b[n, 0] + a[n, 1] * b[n, 1] + a[n, 2] * b[n, 2]
-    return s
-
-
-@njit(parallel=True, cache=True)
-def _move(x, v, dt, dx_prev):
-    """x <- x + dt v, keeping the increment in dx_prev (nn, 3)."""
-    for n in prange(x.shape[0]):
-        for i in range(3):
             d = dt * v[n, i]
             dx_prev[n, i] = d
             x[n, i] += d
-
-
-@njit(parallel=True, cache=True)
-def _rayleigh(mass, f_int, f_int_prev, dx_prev):
-    """Rayleigh quotient terms (dx . df_int, dx . M dx) of the last increment."""
-    num = 0.0
-    den = 0.0
-    for n in prange(mass.shape[0]):
-        for i in range(3):
-            d = dx_prev[n, i]
-            num += d * (f_int[n, i] - f_int_prev[n, i])
-            den += mass[n] * d * d
-    return num, den
-
-
-@njit(parallel=True, cache=True)
-def _scaled(a, lam, out):
-    """out <- lam a, two (nn, 3) arrays."""
-    for n in prange(out.shape[0]):
-        for i in range(3):
-            out[n, i] = a[n, i] * lam
-
-
-@njit(parallel=True, cache=True)
-def _copy(a, out):
-    """out <- a, two (nn, 3) arrays."""
-    for n in prange(out.shape[0]):
-        for i in range(3):
-            out[n, i] = a[n, i]
-
-
+    return ke
 
 
 # -- the phases of a step: m ModelArrays (read-only), d State (updated in place), c Controls --
@@ -136,18 +136,20 @@ def failure(m, d):
 
 @njit(cache=True)
 def assemble(m, d):
-    """f_int (nn, 3) from the element forces; f_int_prev keeps the last one."""
-    _copy(d.f_int, d.f_int_prev)
-    gather_nodal(d.fe, m.node_ptr, m.node_elem, m.node_local, d.f_int)
+    """f_int (nn, 3) from the element forces; f_int_prev keeps the last one. Returns the
+    Rayleigh quotient's terms of the last increment (see _assemble)."""
+    return _assemble(d.fe, m.node_ptr, m.node_elem, m.node_local, d.mass, d.dx_prev, d.f_int,
+                     d.f_int_prev)
 
 
 @njit(cache=True)
 def external_loads(m, d, t_load):
     """External loads: f_ext <- nodal loads + follower pressure, scaled by the load amplitude
-    at t_load (s)."""
+    at t_load (s). Returns the work term f_ext . dx_prev (J) of the loads replaced."""
     lam = interp(t_load, m.load_t, m.load_v)
-    _scaled(m.f_nodal, lam, d.f_ext)
+    w_old = _reset_loads(m.f_nodal, lam, d.dx_prev, d.f_ext)
     add_follower_pressure(d.x, m.facets, m.facet_elem, m.facet_p, lam, d.alive, d.f_ext)
+    return w_old
 
 
 @njit(cache=True)
@@ -196,20 +198,23 @@ def stable_step(d, c, dt_elem, dt_contact, t):
 
 
 @njit(cache=True)
-def integrate(d, c, dt, dt_prev):
+def integrate(d, c, dt, dt_prev, num, den, w_ext_old):
     """Integration: the damping alpha (fixed, or Underwood's adaptive dynamic relaxation from
-    the Rayleigh quotient of the last increment) and v^{n+1/2} by central differences. Returns
-    (alpha 1/s, the mean step dt_avg s, the damping power W)."""
+    the Rayleigh quotient num / den of the last increment, see assemble) and v^{n+1/2} by
+    central differences; the external work of the last step, trapezoidal (like the element work
+    in e_int) from w_ext_old (J, the loads it started with) and the loads now. Returns (alpha
+    1/s, the mean step dt_avg s, the damping power W)."""
     dt_avg = dt if dt_prev == 0.0 else 0.5 * (dt + dt_prev)
     alpha = c.damping
     if c.adaptive_dr:
-        num, den = _rayleigh(d.mass, d.f_int, d.f_int_prev, d.dx_prev)
         if den > 0.0 and num > 0.0:
             alpha = min(2.0 * math.sqrt(num / den), 1.9 / dt)
         else:
             alpha = d.clock[CK_ALPHA]
     d.clock[CK_ALPHA] = alpha
-    pdamp = _update_velocity(d.mass, d.f_ext, d.f_int, d.v, d.v_old, dt_avg, alpha)
+    pdamp, w_ext_new = _update_velocity(d.mass, d.f_ext, d.f_int, d.dx_prev, d.v, d.v_old,
+                                        dt_avg, alpha)
+    d.en[EN_EXT] += 0.5 * (w_ext_old + w_ext_new)
     return alpha, dt_avg, pdamp
 
 
@@ -243,11 +248,10 @@ def finish_step(d, t, dt, dt_avg, pdamp, e_hg):
     for b in range(d.body_wrench.shape[0]):
         for k in range(6):
             d.body_impulse[b, k] += d.body_wrench[b, k] * dt
-    ke = _kinetic(d.mass, d.v, d.v_old)
+    ke = _kinetic_and_move(d.mass, d.v, d.v_old, d.x, dt, d.dx_prev)
     d.en[EN_KIN] = ke
     d.en[EN_DAMP] += pdamp * dt_avg
     d.en[EN_HG] = e_hg
-    _move(d.x, d.v, dt, d.dx_prev)
     d.clock[CK_T] = t + dt
     d.clock[CK_DT] = dt
     d.clock[CK_STEPS] += 1
@@ -276,17 +280,14 @@ def advance(m, d, c):
         if n_inv > 0:
             return INVERTED, first_inv
         failure(m, d)
-        assemble(m, d)
+        num, den = assemble(m, d)
         t = d.clock[CK_T]
-        w_ext_old = _dot(d.f_ext, d.dx_prev)
-        external_loads(m, d, min(t, c.hold_time))
+        w_ext_old = external_loads(m, d, min(t, c.hold_time))
         dt_contact = contact(m, d, t)
-        # trapezoidal external work over the last step, like the element work in e_int
-        d.en[EN_EXT] += 0.5 * (w_ext_old + _dot(d.f_ext, d.dx_prev))
         dt_crit, dt = stable_step(d, c, dt_elem, dt_contact, t)
         if c.dt_fixed > dt_crit:
             return DT_ABOVE_STABLE, steps
-        alpha, dt_avg, pdamp = integrate(d, c, dt, dt_prev)
+        alpha, dt_avg, pdamp = integrate(d, c, dt, dt_prev, num, den, w_ext_old)
         pdamp = boundary_conditions(m, d, c, t, dt, dt_avg, alpha, pdamp)
         ke = finish_step(d, t, dt, dt_avg, pdamp, e_hg)
         steps += 1
