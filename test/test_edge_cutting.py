@@ -99,7 +99,7 @@ def test_points_lie_on_the_plane_mirror_symmetric_and_fill_it():
     x, conn = mesh.nodes, mesh.elems
     origin, e_a, e_b, s = np.array([0.0, 0.0, ABOVE]), ROT[:, 0], ROT[:, 1], 3e-5
     alive = np.ones(mesh.n_elems, np.uint8)
-    pts = seed_cut_points(x, conn, np.arange(mesh.n_elems), alive, origin, e_a, e_b, s, 1.0)
+    pts = seed_cut_points(x, conn, np.arange(mesh.n_elems), alive, origin, e_a, e_b, s)
     pos = np.einsum("pa,pai->pi", pts.n, x[conn[pts.elem]])
     np.testing.assert_allclose(pos[:, 1], 0.0, atol=1e-15)  # on the plane y = 0
     assert np.all(pts.n >= -1e-12) and np.allclose(pts.n.sum(1), 1.0)
@@ -110,9 +110,11 @@ def test_points_lie_on_the_plane_mirror_symmetric_and_fill_it():
     np.testing.assert_allclose(b[mirror], -b[back], atol=1e-15)
     np.testing.assert_allclose(pos[mirror, 2], pos[back, 2], atol=1e-15)
     assert abs(pts.elem.size * s * s / (5e-3 * T) - 1.0) < 0.02
-    assert pts.npts.sum() == pts.elem.size and np.all(pts.node_k >= 0)
+    assert pts.npts.sum() == pts.elem.size
+    # the points of an element are consecutive: one run each
+    assert np.array_equal(pts.elem[pts.run[:-1]], np.unique(pts.elem)) and pts.run[-1] == pts.elem.size
     half = mesh.elems[mesh.nodes[mesh.elems].mean(axis=1)[:, 0] > 0]
-    hp = seed_cut_points(x, half, np.arange(half.shape[0]), alive, origin, e_a, e_b, s, 1.0)
+    hp = seed_cut_points(x, half, np.arange(half.shape[0]), alive, origin, e_a, e_b, s)
     hpos = np.einsum("pa,pai->pi", hp.n, x[half[hp.elem]])
     keep = b > 0
     np.testing.assert_allclose(np.sort(hpos[:, 0]), np.sort(pos[keep, 0]), atol=1e-15)
@@ -137,7 +139,7 @@ def _drive_one_point(rise, release, spacing, samples=20001):
     x = np.ascontiguousarray(mesh.nodes, float)
     seeded = seed_cut_points(x, m.conn, m.cut_elems, np.ones(mesh.n_elems, np.uint8),
                              np.array([0.0, 0.0, -0.5e-3]), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0),
-                             spacing, m.cut_k)
+                             spacing)
     p = seeded.elem.size // 2
     e = seeded.elem[p]
     xp = seeded.n[p] @ x[mesh.elems[e]]
@@ -153,12 +155,23 @@ def _drive_one_point(rise, release, spacing, samples=20001):
     vel = np.array([[1.0, 0.0, 0.0]])
     ts = np.linspace(0.0, 1e-3, samples)
     force = []
+    node_k, run_hit = np.zeros(mesh.n_nodes), np.zeros(1, np.int64)
+    cap, d_c, d_u = m.cut_law
+    # the active stiffness of the one point: k N_a on each node (unit masses), k the law's
+    # steepest slope
+    dt_one = 2.0 / np.sqrt(max(m.cut_k, cap / (d_u - d_c)) * seeded.n[p].max())
     for t in ts:
         f_ext, wrench = np.zeros_like(x), np.zeros((1, 6))
-        add_embedded_contact(m.conn, m.cut_law, m.cut_k, m.body_ptr, m.plane_cuts, 0.0, 1e-6,
-                             one[0], np.array([0, 1]), one[1], one[2], seeded.node_k, npts,
-                             x, np.zeros_like(x), mass, t, alive, wp, wn, vel, tip0[None].copy(),
-                             clock, dmg, cut, gmax, ncut, f_ext, wrench, en)
+        dt_c, _ = add_embedded_contact(
+            m.conn, m.cut_law, m.cut_k, m.body_ptr, m.plane_cuts, 0.0, 1e-6,
+            one[0], np.array([0, 1]), one[1], one[2], npts,
+            x, np.zeros_like(x), mass, t, alive, wp, wn, vel, tip0[None].copy(), clock,
+            dmg, cut, gmax, ncut, node_k, run_hit, f_ext, wrench, en)
+        assert not node_k.any()  # the scratch is left zero
+        if np.any(wrench) and not cut[0]:  # in contact: the step of its springs
+            assert dt_c == pytest.approx(dt_one, rel=1e-12)
+        elif not np.any(wrench):
+            assert dt_c == np.inf
         force.append(wrench[0, :3].copy())
         if cut[0]:
             break

@@ -89,7 +89,8 @@ class State(NamedTuple):
     cpt_run: np.ndarray      # (nr+1,) runs of points sharing an element (cut_points.element_runs)
     cpt_n: np.ndarray        # (np, 8) its shape-function values
     cpt_gated: np.ndarray    # (np,) uint8, 1 in the posterior layer (cut after the puncture)
-    cpt_node_k: np.ndarray   # (nn,) N/m contact stiffness each node sees through the points
+    cpt_hit: np.ndarray      # (nr,) scratch: the runs with a point in contact
+    node_k_contact: np.ndarray  # (nn,) N/m scratch: the points' active stiffness on each node
     elem_npts: np.ndarray    # (ne,) points on each element's section
     cpt_cut: np.ndarray      # (np,) uint8, 1 once cut
     cpt_gmax: np.ndarray     # (np,) m largest penetration

@@ -22,22 +22,20 @@ class CutPoints(NamedTuple):
     """elem (np,) element of each point, the points of an element consecutive; run (nr+1,) the
     runs of points sharing an element, points run[r] .. run[r+1]-1 (the contact's broad phase
     tests an element once for them all); n (np, 8) their shape-function values; gated (np,)
-    uint8, 1 for a point of the posterior layer (cut only after the puncture); node_k (nn,)
-    N/m the contact stiffness each node can see through the points; npts (ne,) the points on
-    each element's section (its damage is the cut fraction of them)."""
+    uint8, 1 for a point of the posterior layer (cut only after the puncture); npts (ne,) the
+    points on each element's section (its damage is the cut fraction of them)."""
 
     elem: np.ndarray
     run: np.ndarray
     n: np.ndarray
     gated: np.ndarray
-    node_k: np.ndarray
     npts: np.ndarray
 
 
-def empty_cut_points(n_nodes, n_elems):
+def empty_cut_points(n_elems):
     """No points (before the blade meets the tissue)."""
     return CutPoints(np.zeros(0, np.int64), np.zeros(1, np.int64), np.zeros((0, 8)),
-                     np.zeros(0, np.uint8), np.zeros(n_nodes), np.zeros(n_elems, np.int64))
+                     np.zeros(0, np.uint8), np.zeros(n_elems, np.int64))
 
 
 def element_runs(elem):
@@ -81,19 +79,18 @@ def natural_coordinates(xe, p, iters=25):
     return xi
 
 
-def seed_cut_points(x, conn, elems, alive, origin, e_a, e_b, spacing, k_point,
+def seed_cut_points(x, conn, elems, alive, origin, e_a, e_b, spacing,
                     layer_depth=None, layer_m=0.0):
     """The cut points of a plane (:class:`CutPoints`).
 
     x (nn, 3) m current node positions; conn (ne, 8); elems: the elements that can be cut;
-    alive (ne,); origin (3,) m, e_a, e_b (3,) orthonormal: the plane; spacing s (m); k_point
-    N/m the penalty stiffness of one point; layer_depth: a function of points (k, 3) m (current
+    alive (ne,); origin (3,) m, e_a, e_b (3,) orthonormal: the plane; spacing s (m); layer_depth: a function of points (k, 3) m (current
     configuration) -> their depth (k,) m above the posterior surface, with layer_m (m) the
     posterior layer's thickness (its points are gated), or None.
     """
     origin, e_a, e_b = (np.asarray(a, float) for a in (origin, e_a, e_b))
     normal = np.cross(e_a, e_b)
-    nn, ne = x.shape[0], conn.shape[0]
+    ne = conn.shape[0]
     out_e, out_n, out_key = [], [], []
     for e in np.asarray(elems, np.int64):
         if alive[e] == 0:
@@ -121,7 +118,7 @@ def seed_cut_points(x, conn, elems, alive, origin, e_a, e_b, spacing, k_point,
         out_n.append(shape_values(np.clip(xi[inside], -1.0, 1.0)))
         out_key.append(np.column_stack([ii[inside], jj[inside]]))
     if not out_e:
-        return empty_cut_points(nn, ne)
+        return empty_cut_points(ne)
     elem, n, key = np.concatenate(out_e), np.concatenate(out_n), np.concatenate(out_key)
     _, first = np.unique(key, axis=0, return_index=True)  # a point on a shared face: once
     first = np.sort(first)
@@ -130,9 +127,7 @@ def seed_cut_points(x, conn, elems, alive, origin, e_a, e_b, spacing, k_point,
     if layer_depth is not None and layer_m > 0.0:
         pos = np.einsum("pa,pai->pi", n, x[conn[elem]])
         gated[layer_depth(pos) < layer_m] = 1
-    node_k = np.zeros(nn)
-    np.add.at(node_k, conn[elem], k_point * n)
-    return CutPoints(elem, element_runs(elem), n, gated, node_k,
+    return CutPoints(elem, element_runs(elem), n, gated,
                      np.bincount(elem, minlength=ne).astype(np.int64))
 
 

@@ -389,9 +389,10 @@ def _element_outside(conn, e, x, lo, hi, plane_p, plane_n, s0, s1, s2):
 
 @njit(cache=True)
 def add_embedded_contact(conn, cut_law, k_pt, body_ptr, plane_cuts, mu, v_eps,
-                         cpt_elem, cpt_run, cpt_n, cpt_gated, cpt_node_k, elem_npts,
+                         cpt_elem, cpt_run, cpt_n, cpt_gated, elem_npts,
                          x, v, mass, t, alive, plane_p, plane_n, body_v, body_ref, clock,
-                         dmg, cpt_cut, cpt_gmax, elem_ncut, f_ext, body_wrench, en):
+                         dmg, cpt_cut, cpt_gmax, elem_ncut, node_k, run_hit, f_ext, body_wrench,
+                         en):
     """Penalty contact of the cut points (fe.cut_points) with the rigid convex bodies, and
     their cutting at the blade's edges: fracture, a cohesive law per unit area.
 
@@ -409,10 +410,23 @@ def add_embedded_contact(conn, cut_law, k_pt, body_ptr, plane_cuts, mu, v_eps,
     blade's faces cannot push it aside). At zero it is cut: it carries nothing more, the work
     of its law, cut_law[0] cut_law[2] / 2 = G_c s^2, goes to en[EN_CUT], and its element's
     damage becomes elem_ncut / elem_npts (the cut fraction of its section; deleted at 1).
-    Adds to f_ext and body_wrench (not reset here). cpt_node_k (nn,) N/m bounds the contact
-    stiffness each node can see. Returns (the smallest contact step 2 sqrt(m / cpt_node_k) (s)
-    over the nodes of points in contact, the layer's load N: the sum of the normal contact
-    forces on the points of the posterior layer before the puncture, for :func:`check_breach`).
+    Adds to f_ext and body_wrench (not reset here).
+
+    The stable step of the springs comes from the points in contact now (the active
+    stiffness). A point's spring, stiffness k along the plane normal n, acts on the nodal
+    displacements through sum_a N_a u_a: its stiffness block between nodes a and b is
+    k N_a N_b n n^T, of 2-norm k N_a N_b. Block Gershgorin on M^-1 K (lumped mass) bounds its
+    largest eigenvalue by max_a (1/m_a) sum_b ||K_ab|| = max_a (1/m_a) sum_p k N_a(p) sum_b
+    N_b(p) = max_a k_a / m_a, k_a = sum over the points in contact of k N_a (the N_b >= 0 sum
+    to 1). So omega^2 <= k_a / m_a and the springs' critical step is min_a 2 sqrt(m_a / k_a).
+    k bounds the law's slope on every branch: k_pt for the penalty and the rise (whose slope
+    cap / d_c <= k_pt) and the secant unloading, cap / (d_u - d_c) for the softening, the larger
+    of the two. A point coming into contact during the step starts at g = 0 with no force; the
+    bound counts it from the next step, as for the nodes of :func:`add_rigid_contact`. The
+    scratch node_k (nn,) N/m (zero on entry, left zero) sums k_a; run_hit (nr,) lists the runs
+    with a point in contact. Returns (the springs' critical step s, inf without contact; the
+    layer's load N: the sum of the normal contact forces on the points of the posterior layer
+    before the puncture, for :func:`check_breach`).
     """
     dt_c = np.inf
     layer_load = 0.0
@@ -421,6 +435,8 @@ def add_embedded_contact(conn, cut_law, k_pt, body_ptr, plane_cuts, mu, v_eps,
     cap = cut_law[0]
     d_c = cut_law[1]
     d_u = cut_law[2]
+    k_bound = max(k_pt, cap / (d_u - d_c)) if d_u > d_c else k_pt
+    n_hit = 0
     for r in range(cpt_run.shape[0] - 1):
         e = cpt_elem[cpt_run[r]]
         if alive[e] == 0:
@@ -434,6 +450,7 @@ def add_embedded_contact(conn, cut_law, k_pt, body_ptr, plane_cuts, mu, v_eps,
                 near |= 1 << min(b, 62)
         if near == 0:
             continue
+        hit = False
         for p in range(cpt_run[r], cpt_run[r + 1]):
             if cpt_cut[p] != 0:
                 continue
@@ -493,8 +510,21 @@ def add_embedded_contact(conn, cut_law, k_pt, body_ptr, plane_cuts, mu, v_eps,
                     f_ext[n, 0] += na * f0
                     f_ext[n, 1] += na * f1
                     f_ext[n, 2] += na * f2
-                    if mass[n] > 0.0 and cpt_node_k[n] > 0.0:
-                        dt_c = min(dt_c, 2.0 * math.sqrt(mass[n] / cpt_node_k[n]))
+                    node_k[n] += k_bound * na
+                hit = True
                 _react(body_wrench, b, f0, f1, f2, px - body_ref[b, 0] - s0, py - body_ref[b, 1] - s1,
                        pz - body_ref[b, 2] - s2)
+        if hit:
+            run_hit[n_hit] = r
+            n_hit += 1
+    for h in range(n_hit):
+        e = cpt_elem[cpt_run[run_hit[h]]]
+        for a in range(8):
+            n = conn[e, a]
+            if mass[n] > 0.0 and node_k[n] > 0.0:
+                dt_c = min(dt_c, 2.0 * math.sqrt(mass[n] / node_k[n]))
+    for h in range(n_hit):
+        e = cpt_elem[cpt_run[run_hit[h]]]
+        for a in range(8):
+            node_k[conn[e, a]] = 0.0
     return dt_c, layer_load

@@ -55,7 +55,8 @@ class ExplicitSolver:
             f_int=np.zeros((nn, 3)), f_int_prev=np.zeros((nn, 3)), f_ext=np.zeros((nn, 3)),
             react=np.zeros(m.bc_dofs.size),
             cpt_elem=np.zeros(0, np.int64), cpt_run=np.zeros(1, np.int64), cpt_n=np.zeros((0, 8)),
-            cpt_gated=np.zeros(0, np.uint8), cpt_node_k=np.zeros(nn),
+            cpt_gated=np.zeros(0, np.uint8), cpt_hit=np.zeros(0, np.int64),
+            node_k_contact=np.zeros(nn),
             elem_npts=np.zeros(ne, np.int64), cpt_cut=np.zeros(0, dtype=np.uint8),
             cpt_gmax=np.zeros(0), elem_ncut=np.zeros(ne, dtype=np.int64),
             plane_p=m.plane_p.copy(), plane_n=m.plane_n.copy(), body_v=m.body_v.copy(),
@@ -120,7 +121,7 @@ class ExplicitSolver:
         if m.cut_layer_set is not None:
             depth = depth_above(self.x, m.mesh.facet_nodes(m.cut_layer_set).astype(np.int64))
         pts = seed_cut_points(self.x, m.conn, m.cut_elems, self.alive, origin, e_a, e_b,
-                              m.material.cut_spacing_m, m.cut_k, depth,
+                              m.material.cut_spacing_m, depth,
                               m.material.puncture_layer_m)
         self._set_cut_points(pts)
         return int(pts.elem.size)
@@ -128,7 +129,8 @@ class ExplicitSolver:
     def _set_cut_points(self, pts):
         npt = pts.elem.size
         self.state = self.state._replace(
-            cpt_elem=pts.elem, cpt_run=pts.run, cpt_n=pts.n, cpt_gated=pts.gated, cpt_node_k=pts.node_k,
+            cpt_elem=pts.elem, cpt_run=pts.run, cpt_n=pts.n, cpt_gated=pts.gated,
+            cpt_hit=np.zeros(pts.run.size - 1, np.int64),
             elem_npts=pts.npts, cpt_cut=np.zeros(npt, np.uint8), cpt_gmax=np.zeros(npt))
 
     # -- stepping -------------------------------------------------------------------------

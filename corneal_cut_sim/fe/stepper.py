@@ -170,10 +170,11 @@ def contact(m, d, t):
             # Model
             m.conn, m.cut_law, m.cut_k, m.body_ptr, m.plane_cuts, m.friction, m.friction_v_eps,
             # Data in
-            d.cpt_elem, d.cpt_run, d.cpt_n, d.cpt_gated, d.cpt_node_k, d.elem_npts,
+            d.cpt_elem, d.cpt_run, d.cpt_n, d.cpt_gated, d.elem_npts,
             d.x, d.v, d.mass, t, d.alive, d.plane_p, d.plane_n, d.body_v, d.body_ref, d.clock,
             # Data out
-            d.dmg, d.cpt_cut, d.cpt_gmax, d.elem_ncut, d.f_ext, d.body_wrench, d.en)
+            d.dmg, d.cpt_cut, d.cpt_gmax, d.elem_ncut, d.node_k_contact, d.cpt_hit, d.f_ext,
+            d.body_wrench, d.en)
         dt_contact = min(dt_contact, dt_cut)
         check_breach(layer_load, m.breach_force, d.clock)  # the points see it from the next step
     return dt_contact
