@@ -203,40 +203,62 @@ def format_node(report):
 
 def scenario_config(mesh="realtime", half=True, travel_m=0.6e-3):
     """The InsertionConfig `bench --scenario` times: the scenario `simulate` builds from the
-    same config files (2 mm/s, 15 mmHg), stopped after travel_m (m) of cutting, no hold."""
+    same config files (2 mm/s, 15 mmHg), stopped after travel_m (m) of cutting (None: the
+    config's whole insertion), no hold."""
     from corneal_cut_sim.config import load_insertion_config
     from corneal_cut_sim.units import mm_s_to_m_s, mmhg_to_pa
+    over = {} if travel_m is None else {"travel_m": travel_m}
     return load_insertion_config(None, velocity_m_s=mm_s_to_m_s(2.0), iop_pa=mmhg_to_pa(15.0),
-                                 mesh=mesh, half=half, travel_m=travel_m, hold_s=0.0)
+                                 mesh=mesh, half=half, hold_s=0.0, **over)
 
 
-def scenario_rtf(mesh="realtime", travel_m=0.6e-3, halves=(True, False)):
+#: the models `bench --scenario` times: (half model, travel m or None for the whole insertion):
+#: the half model over its first 0.6 mm, and the node's model (the whole eye, poses may leave
+#: the symmetry plane) through the whole 2 mm/s insertion
+SCENARIO_MODELS = ((True, 0.6e-3), (False, None))
+
+
+def scenario_rtf(mesh="realtime", models=SCENARIO_MODELS, threads=(1, 2)):
     """Real-time factor of the `simulate` insertion (2 mm/s, 15 mmHg): simulated seconds per
-    wall second over the approach and the first travel_m of cutting, for the half and the whole
-    eye. Returns a list of dicts (mesh, half, elements, sim_s, wall_s, rtf, steps, mean_dt_s)."""
+    wall second over the approach and the travel of each model (see SCENARIO_MODELS), on each
+    thread count (those above numba's are skipped). The first run is a warm-up (JIT, caches).
+    Returns a list of dicts (mesh, half, threads, elements, travel_m, sim_s, wall_s, rtf, steps,
+    mean_dt_s)."""
     from corneal_cut_sim.fe.kernels import CK_STEPS
     from corneal_cut_sim.scenario.insertion import Insertion
     out = []
-    for half in halves:
-        ins = Insertion(scenario_config(mesh, half, travel_m))
-        ins.run()  # warm-up: JIT compilation, caches
+    warm = False
+    for half, travel in models:
+        ins = Insertion(scenario_config(mesh, half, travel))
+        if not warm:
+            ins.run()  # warm-up: JIT compilation, caches
+            warm = True
         steps0 = ins.session.initial_steps  # run() starts from the pressurised state
-        t0 = time.perf_counter()
-        trace = ins.run()
-        wall = time.perf_counter() - t0
-        steps = int(ins.solver.clock[CK_STEPS] - steps0)
-        sim = float(trace.time_s[-1])
-        out.append({"mesh": mesh, "half": half, "elements": ins.mesh.n_elems, "sim_s": sim,
-                    "wall_s": wall, "rtf": sim / wall, "steps": steps,
-                    "mean_dt_s": sim / max(steps, 1)})
+        for nt in threads:
+            if nt > numba.config.NUMBA_NUM_THREADS:
+                continue
+            numba.set_num_threads(nt)
+            try:
+                t0 = time.perf_counter()
+                trace = ins.run()
+                wall = time.perf_counter() - t0
+            finally:
+                numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+            steps = int(ins.solver.clock[CK_STEPS] - steps0)
+            sim = float(trace.time_s[-1])
+            out.append({"mesh": mesh, "half": half, "threads": nt, "elements": ins.mesh.n_elems,
+                        "travel_m": ins.cfg.travel_m, "sim_s": sim, "wall_s": wall,
+                        "rtf": sim / wall, "steps": steps, "mean_dt_s": sim / max(steps, 1)})
     return out
 
 
 def format_scenario(rows):
-    lines = ["mesh      model  elements  simulated s  wall s   real-time factor  steps   mean dt",
-             "--------  -----  --------  -----------  -------  ----------------  ------  --------"]
+    lines = ["mesh      model  threads  elements  travel mm  simulated s  wall s   real-time factor  "
+             "steps   mean dt",
+             "--------  -----  -------  --------  ---------  -----------  -------  ----------------  "
+             "------  --------"]
     for r in rows:
-        lines.append(f"{r['mesh']:8s}  {'half' if r['half'] else 'whole':5s}  {r['elements']:8d}  "
-                     f"{r['sim_s']:11.3f}  {r['wall_s']:7.1f}  {r['rtf']:16.4f}  {r['steps']:6d}  "
-                     f"{r['mean_dt_s']:.2e}")
+        lines.append(f"{r['mesh']:8s}  {'half' if r['half'] else 'whole':5s}  {r['threads']:7d}  "
+                     f"{r['elements']:8d}  {r['travel_m'] * 1e3:9.2f}  {r['sim_s']:11.3f}  "
+                     f"{r['wall_s']:7.1f}  {r['rtf']:16.4f}  {r['steps']:6d}  {r['mean_dt_s']:.2e}")
     return "\n".join(lines)

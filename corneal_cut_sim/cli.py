@@ -49,7 +49,7 @@ def cmd_bench(args):
         return 0
     if args.scenario:  # real-time factor of the simulate insertion instead of the element table
         with progress.stage(f"bench: the simulate insertion, half and whole eye ({args.mesh})"):
-            r = bench.scenario_rtf(mesh=args.mesh)
+            r = bench.scenario_rtf(mesh=args.mesh, threads=tuple(args.threads))
         print(json.dumps({"scenario": r}, indent=2) if args.json else bench.format_scenario(r))
         return 0
     if args.rerun:  # the recording's size and overhead instead of the element table
@@ -158,7 +158,7 @@ def cmd_validate(args):
             bar.close()
         checks, check_runs = [], {}
         if args.checks:
-            bar = progress.bar(3 * per_run, "checks", unit="sample")
+            bar = progress.bar(4 * per_run, "checks", unit="sample")
             try:
                 checks, check_runs = V.sensitivity_checks(cfg, progress=bar.update)
             finally:

@@ -172,8 +172,8 @@ def write_outputs(out_dir, table, features, header):
         os.replace(tmp, os.path.join(out_dir, name))
 
 
-#: the scenario issue's checks: halving the mass scaling moves the cutting force < 2 %; the
-#: realtime preset stays within 5 % of the refined mesh on cutting force and peak
+#: the numerical checks: halving the mass scaling or the damping moves the peak and the cutting
+#: force < 2 %; the realtime preset stays within 5 % of the refined mesh on cutting force and peak
 MASS_SCALING_TOL = 0.02
 MESH_TOL = 0.05
 
@@ -181,12 +181,14 @@ MESH_TOL = 0.05
 def sensitivity_checks(base_cfg, velocity_m_s=2e-3, iop_pa=None, refined_mesh="refined",
                        progress=None):
     """Table rows of the numerical checks at one condition (default 2 mm/s, 15 mmHg): the
-    baseline, the same with half the mass scaling, and on the refined mesh. Returns
-    (rows list of dicts as in compare(), {'baseline'|'mass_halved'|'refined': Trace})."""
+    baseline, the same with half the mass scaling, with half the damping, and on the refined
+    mesh. Returns (rows list of dicts as in compare(),
+    {'baseline'|'mass_halved'|'damping_halved'|'refined': Trace})."""
     iop_pa = mmhg_to_pa(15.0) if iop_pa is None else iop_pa
     base = replace(base_cfg, velocity_m_s=velocity_m_s, iop_pa=iop_pa)
     variants = {"baseline": base,
                 "mass_halved": replace(base, mass_scale_factor=0.5 * base.mass_scale_factor),
+                "damping_halved": replace(base, damping_1_s=0.5 * base.damping_1_s),
                 "refined": replace(base, mesh=refined_mesh)}
     runs = {k: Insertion(c).run(progress=progress) for k, c in variants.items()}
     feats = {k: features_of(r) for k, r in runs.items()}
@@ -199,7 +201,11 @@ def sensitivity_checks(base_cfg, velocity_m_s=2e-3, iop_pa=None, refined_mesh="r
     for quantity, key, other, tol in (
             ("cutting force change, mass scaling halved", "cutting_force_n", "mass_halved",
              MASS_SCALING_TOL),
-            ("peak change, mass scaling halved", "peak_force_n", "mass_halved", None),
+            ("peak change, mass scaling halved", "peak_force_n", "mass_halved",
+             MASS_SCALING_TOL),
+            ("cutting force change, damping halved", "cutting_force_n", "damping_halved",
+             MASS_SCALING_TOL),
+            ("peak change, damping halved", "peak_force_n", "damping_halved", MASS_SCALING_TOL),
             (f"cutting force, {base.mesh} vs {refined_mesh} mesh", "cutting_force_n", "refined",
              MESH_TOL),
             (f"peak, {base.mesh} vs {refined_mesh} mesh", "peak_force_n", "refined", MESH_TOL)):

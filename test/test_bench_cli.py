@@ -22,7 +22,7 @@ def test_bench_rejects_unknown_size(capsys):
 def test_scenario_rtf_table_format():
     """bench --scenario prints one row per model (the timing itself is measured, not tested)."""
     from corneal_cut_sim.bench import format_scenario
-    rows = [{"mesh": "realtime", "half": True, "elements": 660, "sim_s": 0.4, "wall_s": 20.0,
-             "rtf": 0.02, "steps": 1000, "mean_dt_s": 4e-4}]
+    rows = [{"mesh": "realtime", "half": True, "threads": 2, "elements": 660, "travel_m": 6e-4,
+             "sim_s": 0.4, "wall_s": 20.0, "rtf": 0.02, "steps": 1000, "mean_dt_s": 4e-4}]
     text = format_scenario(rows)
     assert "realtime" in text and "half" in text and "0.0200" in text

@@ -69,7 +69,7 @@ def test_every_entry_point_builds_the_same_model(capture, tmp_path):
     from corneal_cut_sim import bench
     from corneal_cut_sim.cli import main
     runs = {
-        "bench --scenario": lambda: bench.scenario_rtf(halves=(True,)),
+        "bench --scenario": lambda: bench.scenario_rtf(models=((True, 0.6e-3),), threads=(1,)),
         "simulate": lambda: main(["simulate", "--velocity-mm-s", "2", "--iop-mmhg", "15",
                                   "--out", str(tmp_path / "x.csv")]),
         "validate": lambda: main(["validate", "--out", str(tmp_path / "v")]),

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from corneal_cut_sim.config import load_insertion_config
+from corneal_cut_sim.fe.kernels import CK_DTCRIT
 from corneal_cut_sim.scenario.insertion import insertion_start_pose
 from corneal_cut_sim.scenario.session import CuttingSession
 
@@ -16,16 +17,21 @@ APPROACH_M, PAST_ENTRY_M, SAMPLE_S = 0.05e-3, 1.2e-3, 0.005
 
 def _insert(half):
     """Axial force (n,) N along the insertion and wrenches (n, 6) of a straight insertion at
-    the bundled 2 mm/s, sampled every 5 ms, the whole-eye values the session reports."""
+    the bundled 2 mm/s, sampled every 5 ms, the whole-eye values the session reports; and the
+    critical step (n,) s after each pose."""
     cfg = replace(load_insertion_config(), half=half, approach_m=APPROACH_M)
     tip0, axis, rot = insertion_start_pose(cfg)
     s = CuttingSession(cfg)
     s.place_blade(tip0, rot)
     n = int(round((APPROACH_M + PAST_ENTRY_M) / cfg.velocity_m_s / SAMPLE_S))
-    w = np.array([s.advance_to_pose(k * SAMPLE_S, tip0 + axis * cfg.velocity_m_s * k * SAMPLE_S,
-                                    rot) for k in range(1, n + 1)])
+    w, dt = [], []
+    for k in range(1, n + 1):
+        w.append(s.advance_to_pose(k * SAMPLE_S, tip0 + axis * cfg.velocity_m_s * k * SAMPLE_S,
+                                   rot))
+        dt.append(s.solver.clock[CK_DTCRIT])
+    w = np.array(w)
     assert s.breached  # through the puncture
-    return -w[:, :3] @ axis, w
+    return -w[:, :3] @ axis, w, np.array(dt)
 
 
 @pytest.fixture(scope="module")
@@ -37,7 +43,7 @@ def test_whole_eye_axial_force_is_twice_the_half_models(both):
     """The whole eye (1,320 elements, no symmetry plane) resists the blade as the half model
     (660, y = 0 held) doubled: within 1 % on the axial force once in contact (the cut points
     of the half model are exactly the y > 0 ones of the whole eye)."""
-    (f_half, _), (f_whole, _) = both
+    (f_half, _, _), (f_whole, _, _) = both
     assert f_half[-1] > 0.05 and f_whole[-1] > 0.05  # well into the cut
     touching = f_half > 0.02
     ratio = f_whole[touching] / f_half[touching]
@@ -49,9 +55,22 @@ def test_whole_eye_lateral_force_is_small(both):
     """The blade on the meridian y = 0 of a mesh symmetric about y = 0, its cut points mirror
     images in pairs: the whole eye's F_y, which nothing zeroes, under 2 % of the axial force
     once in contact."""
-    _, (f_whole, w_whole) = both
+    _, (f_whole, w_whole, _) = both
     touching = f_whole > 0.02
     assert touching.sum() >= 5
     lateral = np.abs(w_whole[touching, 1]) / f_whole[touching]
     print(f"|F_y| / F_axial in contact: {lateral.round(4)}")
     assert np.all(lateral < 0.02)
+
+
+def test_contact_step_from_the_points_in_contact(both):
+    """The cut points' springs bound the stable step by the stiffness of the points in
+    contact (kernels.add_embedded_contact), not of every point seeded: through the puncture
+    into the plateau the run stays finite (the session raises on instability) and the step
+    stays within 20 % of the tissue's step before contact (measured 2 %; the bound of every
+    seeded point of the elements around a node gave 36 % less)."""
+    for f, w, dt in both:
+        assert np.all(np.isfinite(w)) and np.all(np.isfinite(dt))
+        touching = f > 0.02
+        assert touching.sum() >= 5 and not touching[0]
+        assert dt[touching].min() > 0.8 * dt[0], (dt[touching].min(), dt[0])

@@ -50,7 +50,7 @@ class InsertionConfig:
     travel_m: float = 4.0e-3
     hold_s: float = 0.2
     sample_rate_hz: float = 200.0
-    mass_scale_factor: float = 1e4
+    mass_scale_factor: float = 2e5
     damping_1_s: float = 300.0
     friction: float = 0.0
 
