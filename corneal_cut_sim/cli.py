@@ -339,7 +339,8 @@ def build_parser():
                     help="switch the fitted IOP law off (its exponents 0): the model's own IOP "
                          "effect only")
     va.add_argument("--checks", action="store_true",
-                    help="also: mass scaling halved and the refined mesh at 2 mm/s, 15 mmHg")
+                    help="also: mass scaling halved, damping halved and the refined mesh at 2 "
+                         "mm/s, 15 mmHg")
     add_rerun_args(va, per_run=True)
     va.set_defaults(func=cmd_validate)
     ca = sub.add_parser("calibrate",

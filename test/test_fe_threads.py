@@ -1,13 +1,12 @@
-"""Parallel assembly is race-free: 1 and 2 numba threads give bit-identical trajectories under
-fixed damping, and agree to round-off under dynamic relaxation (its Rayleigh quotient is a
-parallel sum, whose order depends on the thread count); mass scaling reaches its target step."""
+"""The parallel element kernel is race-free and the nodal passes are serial: 1 and 2 numba
+threads give bit-identical trajectories, under fixed damping and under dynamic relaxation (its
+Rayleigh quotient is a serial sum); mass scaling reaches its target step."""
 import json
 import os
 import subprocess
 import sys
 
 import numpy as np
-import pytest
 
 from corneal_cut_sim.fe.material import CorneaMaterial
 from corneal_cut_sim.fe.mesh import box_mesh
@@ -40,18 +39,14 @@ def _run(threads):
 
 
 def test_one_and_two_threads_bit_identical():
-    """Fixed damping: bit-identical. Dynamic relaxation: the same displacement to 1e-9 of its
-    largest value (measured 1.8e-11 after 300 steps)."""
+    """Fixed damping and dynamic relaxation: bit-identical positions and times."""
     one, two = _run(1), _run(2)
     assert one["threads"] == 1 and two["threads"] == 2
     assert one["x"] == two["x"] and one["t"] == two["t"]
     u1, u2 = np.array(one["u_dr"]), np.array(two["u_dr"])
-    scale = np.abs(u1).max()
-    assert scale > 0
-    diff = np.abs(u1 - u2).max() / scale
-    print(f"dynamic relaxation, 1 vs 2 threads: max difference {diff:.2e} of the displacement")
-    assert diff < 1e-9
-    assert one["t_dr"] == pytest.approx(two["t_dr"], rel=1e-9)
+    assert np.abs(u1).max() > 0
+    np.testing.assert_array_equal(u1, u2)
+    assert one["t_dr"] == two["t_dr"]
 
 
 def test_mass_scaling_reaches_target_step():

@@ -78,17 +78,20 @@ def _update_velocity(mass, f_ext, f_int, dx_prev, v, v_old, dt_avg, alpha):
     for n in range(mass.shape[0]):
         m = mass[n]
         w += f_ext[n, 0] * dx_prev[n, 0] + f_ext[n, 1] * dx_prev[n, 1] + f_ext[n, 2] * dx_prev[n, 2]
-        for i in range(3):
-            vo = v[n, i]
-            v_old[n, i] = vo
-            if m > 0.0:
-                vn = (c1 * vo + dt_avg * (f_ext[n, i] - f_int[n, i]) / m) * c2
-            else:
-                vn = 0.0
-            v[n, i] = vn
-            vm = 0.5 * (vo + vn)
-            pdamp += alpha * m * vm * vm
-    return pdamp, w
+        if m > 0.0:
+            h = dt_avg / m
+            for i in range(3):
+                vo = v[n, i]
+                v_old[n, i] = vo
+                vn = (c1 * vo + h * (f_ext[n, i] - f_int[n, i])) * c2
+                v[n, i] = vn
+                vm = 0.5 * (vo + vn)
+                pdamp += m * vm * vm
+        else:
+            for i in range(3):
+                v_old[n, i] = v[n, i]
+                v[n, i] = 0.0
+    return alpha * pdamp, w
 
 
 @njit(cache=True)
