@@ -253,10 +253,10 @@ def scenario_rtf(mesh="realtime", models=SCENARIO_MODELS, threads=(1, 2)):
 
 
 def format_scenario(rows):
-    lines = ["mesh      model  threads  elements  travel mm  simulated s  wall s   real-time factor  "
-             "steps   mean dt",
-             "--------  -----  -------  --------  ---------  -----------  -------  ----------------  "
-             "------  --------"]
+    lines = ["mesh      model  threads  elements  travel mm  simulated s  wall s   "
+             "real-time factor  steps   mean dt",
+             "--------  -----  -------  --------  ---------  -----------  -------  "
+             "----------------  ------  --------"]
     for r in rows:
         lines.append(f"{r['mesh']:8s}  {'half' if r['half'] else 'whole':5s}  {r['threads']:7d}  "
                      f"{r['elements']:8d}  {r['travel_m'] * 1e3:9.2f}  {r['sim_s']:11.3f}  "

@@ -112,7 +112,8 @@ def test_points_lie_on_the_plane_mirror_symmetric_and_fill_it():
     assert abs(pts.elem.size * s * s / (5e-3 * T) - 1.0) < 0.02
     assert pts.npts.sum() == pts.elem.size
     # the points of an element are consecutive: one run each
-    assert np.array_equal(pts.elem[pts.run[:-1]], np.unique(pts.elem)) and pts.run[-1] == pts.elem.size
+    assert np.array_equal(pts.elem[pts.run[:-1]], np.unique(pts.elem))
+    assert pts.run[-1] == pts.elem.size
     half = mesh.elems[mesh.nodes[mesh.elems].mean(axis=1)[:, 0] > 0]
     hp = seed_cut_points(x, half, np.arange(half.shape[0]), alive, origin, e_a, e_b, s)
     hpos = np.einsum("pa,pai->pi", hp.n, x[half[hp.elem]])

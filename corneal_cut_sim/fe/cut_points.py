@@ -84,9 +84,10 @@ def seed_cut_points(x, conn, elems, alive, origin, e_a, e_b, spacing,
     """The cut points of a plane (:class:`CutPoints`).
 
     x (nn, 3) m current node positions; conn (ne, 8); elems: the elements that can be cut;
-    alive (ne,); origin (3,) m, e_a, e_b (3,) orthonormal: the plane; spacing s (m); layer_depth: a function of points (k, 3) m (current
-    configuration) -> their depth (k,) m above the posterior surface, with layer_m (m) the
-    posterior layer's thickness (its points are gated), or None.
+    alive (ne,); origin (3,) m, e_a, e_b (3,) orthonormal: the plane; spacing s (m);
+    layer_depth: a function of points (k, 3) m (current configuration) -> their depth (k,) m
+    above the posterior surface, with layer_m (m) the posterior layer's thickness (its points
+    are gated), or None.
     """
     origin, e_a, e_b = (np.asarray(a, float) for a in (origin, e_a, e_b))
     normal = np.cross(e_a, e_b)

@@ -512,8 +512,8 @@ def add_embedded_contact(conn, cut_law, k_pt, body_ptr, plane_cuts, mu, v_eps,
                     f_ext[n, 2] += na * f2
                     node_k[n] += k_bound * na
                 hit = True
-                _react(body_wrench, b, f0, f1, f2, px - body_ref[b, 0] - s0, py - body_ref[b, 1] - s1,
-                       pz - body_ref[b, 2] - s2)
+                _react(body_wrench, b, f0, f1, f2, px - body_ref[b, 0] - s0,
+                       py - body_ref[b, 1] - s1, pz - body_ref[b, 2] - s2)
         if hit:
             run_hit[n_hit] = r
             n_hit += 1
