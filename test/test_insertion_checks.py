@@ -49,7 +49,7 @@ def test_no_chatter_in_the_cutting_phase(baseline):
     trace, _ = baseline
     feats = features_of(trace)
     x_q = cutting_start_m(trace, feats)
-    assert x_q < 1.2e-3  # the plateau after the puncture is long (measured Q at 1.02 mm)
+    assert x_q < 1.2e-3  # the plateau after the puncture is long (measured Q at 0.90 mm)
     jump = largest_jump(trace, x_q, FULL_WIDTH_M)
     assert jump < JUMP_MAX_N, f"largest jump {jump:.4f} N"
 
@@ -60,8 +60,9 @@ def test_no_chatter_in_the_cutting_phase(baseline):
 def test_no_numerical_force(baseline, field, factor, tol):
     """Mass-proportional damping acts on the scaled mass (alpha x mass = a drag on the moving
     tissue): halving the mass scaling or the damping moves the peak P and the cutting force
-    by less than 2 % (measured 0.5-0.6 % and 0.1 %), and with no rate law 1 mm/s gives them
-    within 1 % of 2 mm/s (measured +0.6 % and -0.1 %)."""
+    by less than 2 % (measured -1.5 % and -1.3 % on the peak, under 0.1 % on the cutting
+    force), and with no rate law 1 mm/s gives them within 1 % of 2 mm/s (measured -0.5 % and
+    -0.1 %)."""
     trace, _ = baseline
     changed, _ = _run(**{field: factor * getattr(load_insertion_config(), field)})
     f0, f1 = features_of(trace), features_of(changed)
