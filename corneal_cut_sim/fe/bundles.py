@@ -85,10 +85,12 @@ class State(NamedTuple):
     f_ext: np.ndarray        # (nn, 3) N
     react: np.ndarray        # (nbc,) N reactions at the prescribed dofs
     # cut points (seeded on the blade's mid-plane when it meets the tissue, fe.cut_points)
-    cpt_elem: np.ndarray     # (np,) element of each point
+    cpt_elem: np.ndarray     # (np,) element of each point, an element's points consecutive
+    cpt_run: np.ndarray      # (nr+1,) runs of points sharing an element (cut_points.element_runs)
     cpt_n: np.ndarray        # (np, 8) its shape-function values
     cpt_gated: np.ndarray    # (np,) uint8, 1 in the posterior layer (cut after the puncture)
-    cpt_node_k: np.ndarray   # (nn,) N/m contact stiffness each node sees through the points
+    cpt_hit: np.ndarray      # (nr,) scratch: the runs with a point in contact
+    node_k_contact: np.ndarray  # (nn,) N/m scratch: the points' active stiffness on each node
     elem_npts: np.ndarray    # (ne,) points on each element's section
     cpt_cut: np.ndarray      # (np,) uint8, 1 once cut
     cpt_gmax: np.ndarray     # (np,) m largest penetration
