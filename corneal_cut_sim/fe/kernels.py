@@ -10,7 +10,7 @@ out (updated in place).
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from corneal_cut_sim.fe.element_kernel import element_forces  # noqa: F401 (re-exported)
 
@@ -22,21 +22,6 @@ N_EN = 8
 # layout of the scalar clock vector
 CK_T, CK_DT, CK_STEPS, CK_ALPHA, CK_DTCRIT, CK_BREACHED = 0, 1, 2, 3, 4, 5
 N_CK = 6
-
-
-@njit(parallel=True, cache=True)
-def gather_nodal(fe, node_ptr, node_elem, node_local, out):
-    """out[n] = sum of fe[e, a] over the (e, a) pairs of node n (CSR), race-free. out (nn, 3)."""
-    for n in prange(out.shape[0]):
-        s0 = s1 = s2 = 0.0
-        for k in range(node_ptr[n], node_ptr[n + 1]):
-            e, a = node_elem[k], node_local[k]
-            s0 += fe[e, a, 0]
-            s1 += fe[e, a, 1]
-            s2 += fe[e, a, 2]
-        out[n, 0] = s0
-        out[n, 1] = s1
-        out[n, 2] = s2
 
 
 @njit(cache=True)
