@@ -51,7 +51,7 @@ class InsertionConfig:
     hold_s: float = 0.2
     sample_rate_hz: float = 200.0
     mass_scale_factor: float = 2e5
-    damping_1_s: float = 300.0
+    damping_1_s: float = 60.0
     friction: float = 0.0
 
     def check(self):
