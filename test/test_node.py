@@ -581,7 +581,7 @@ def test_diagnostics(fresh):
                 "deleted_elements", "queue_length", "latency_p99_s", "model_time_s"):
         assert key in v, key
     assert all(f"rejected.{r}" in v for r in REASONS)
-    assert 0 < float(v["solver_step_s"]) < 1e-4
+    assert 0 < float(v["solver_step_s"]) <= DT_NS * 1e-9 * (1 + 1e-9)  # within one pose interval
     assert float(v["model_time_s"]) == pytest.approx(2 * DT_NS * 1e-9)
     assert int(v["deleted_elements"]) == 0
     rtf = float(h.node.diagnostics()["real_time_factor_total"])

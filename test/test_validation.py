@@ -194,11 +194,11 @@ def test_calibration_file_round_trip(tmp_path):
 
 
 def test_validate_cli_on_a_short_grid(tmp_path, capsys):
-    """The command end to end on two short runs (1.2 mm of travel, past the puncture): files,
-    table, figures."""
+    """The command end to end on two short runs (1.5 mm of travel: the puncture and the window
+    after it): files, table, figures."""
     from corneal_cut_sim.cli import main
     cfg = tmp_path / "short.yaml"
-    cfg.write_text("travel_m: 1.2e-3\nhold_s: 0.02\n")
+    cfg.write_text("travel_m: 1.5e-3\nhold_s: 0.02\n")
     out = tmp_path / "val"
     assert main(["validate", "--config", str(cfg), "--velocities-mm-s", "2",
                  "--iops-mmhg", "15,18", "--out", str(out)]) == 0
