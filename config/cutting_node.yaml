@@ -34,8 +34,13 @@
     mass_scale_factor: -1.0                 # mass scaling of the explicit model
     damping_1_s: -1.0                       # mass-proportional damping (1/s)
     friction: -1.0                          # Coulomb friction coefficient blade-tissue
-    frame_id: eye                           # frame of the input poses and of every output (wrench, markers)
-    wrench_reference: frame_origin          # point the published moment is taken about: frame_origin (REP-103) or blade_tip
+    frame_id: eye                           # frame of the model: poses in other known frames are transformed into it; frame of the outputs (markers; the wrench unless wrench_frame says otherwise)
+    wrench_reference: frame_origin          # point the published moment is taken about: frame_origin (REP-103: the origin of the wrench's frame) or blade_tip; the same point when wrench_frame is tip_frame_id
+    wrench_frame: frame_id                  # frame the wrench is expressed in: frame_id, or tip_frame_id (the blade-tip frame of the pose it answers, for body/servo_cf consumers; the moment about the tip)
+    tip_frame_id: keratome_tip              # frame id of the blade-tip frame (the pose's frame): the wrench's frame with wrench_frame tip_frame_id, the child of the broadcast frame_id -> tip transform
+    world_frame_id: world                   # parent frame of the static transform broadcast to frame_id; poses in it are accepted
+    eye_pose_in_world: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0] # pose of frame_id in world_frame_id: x y z, qx qy qz qw (broadcast as the static transform world_frame_id -> frame_id) (m, -)
+    tf_timeout_s: 0.0                       # tf2 path: longest wait for the transform of a pose's frame at its stamp; 0 = what the tf buffer holds (s)
     max_blade_speed_mm_s: 10.0              # fastest blade-tip speed accepted between two poses; faster jumps are rejected (too_fast) (mm/s)
     max_angular_speed_rad_s: 2.0            # fastest blade rotation accepted between two poses (rotation_too_fast) (rad/s)
     quaternion_tolerance: 0.0001            # largest accepted | |q| - 1 | of the pose orientation
@@ -55,3 +60,4 @@
     marker_stress_max_pa: 1000000.0         # von Mises stress drawn red (log scale) (Pa)
     rerun_path: ""                          # write a rerun recording of the node's state (force, wrench, meshes at marker_rate_hz) to this .rrd file; '' = off (needs rerun-sdk)
     rerun_spawn: false                      # also stream the rerun recording to a viewer started now
+    # frames.base.to_eye: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]  # pose of frame <name> in frame_id: x y z, qx qy qz qw; a pose in <name> is transformed into frame_id (one parameter per frame; none by default)

@@ -18,6 +18,7 @@ from typing import Callable
 
 from corneal_cut_sim.errors import InputError
 from corneal_cut_sim.fe.material import KAPPA
+from corneal_cut_sim.frames import FRAME_PARAMETER, IDENTITY
 from corneal_cut_sim.scenario.eye_mesh import PRESETS
 from corneal_cut_sim.scenario.insertion import InsertionConfig
 from corneal_cut_sim.units import m_s_to_mm_s, mm_s_to_m_s, mmhg_to_pa, pa_to_mmhg
@@ -69,6 +70,11 @@ DIAGNOSTICS = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "publ
 RESET = Topic("~/reset", "std_srvs/srv/Trigger", "service", None, "reset.md")
 CLOCK = Topic("/clock", "rosgraph_msgs/msg/Clock", "bag", Qos("reliable", 10))
 MEASURED_CF = Topic("/keratome/measured_cf", "geometry_msgs/msg/WrenchStamped", "bag")
+#: published only where tf2_msgs is installed (kind 'tf'): the tip at the pose rate and the
+#: static world -> eye, with tf2's broadcaster QoS
+TF = Topic("/tf", "tf2_msgs/msg/TFMessage", "tf", Qos("reliable", 100))
+TF_STATIC = Topic("/tf_static", "tf2_msgs/msg/TFMessage", "tf",
+                  Qos("reliable", 1, "transient_local"))
 
 #: the node's own interfaces, in the order of the msg_docs index
 NODE_TOPICS = (POSE, WRENCH, MARKERS, DIAGNOSTICS, RESET)
@@ -145,6 +151,10 @@ def _physics(name, description, units, bounds, field=None, default=None, **kw):
 
 
 _LIB = InsertionConfig()
+#: the constraint of a frame name parameter
+FRAME_NAME = "a tf frame id"
+#: the constraint of a transform parameter
+TRANSFORM = "7 numbers: x y z (m), qx qy qz qw (a unit quaternion)"
 
 PARAMETERS = {p.name: p for p in (
     # physics: fixed when the node builds the pressurised eye
@@ -191,10 +201,26 @@ PARAMETERS = {p.name: p for p in (
     _physics("damping_1_s", "mass-proportional damping", "1/s", (0.0, 1e6)),
     _physics("friction", "Coulomb friction coefficient blade-tissue", "-", (0.0, 10.0)),
     # frames and conventions
-    Parameter("frame_id", "eye", "frame of the input poses and of every output (wrench, "
-              "markers)", "-", None),
+    Parameter("frame_id", "eye", "frame of the model: poses in other known frames are "
+              "transformed into it; frame of the outputs (markers; the wrench unless "
+              "wrench_frame says otherwise)", "-", None),
     Parameter("wrench_reference", "frame_origin", "point the published moment is taken "
-              "about: frame_origin (REP-103) or blade_tip", "-", ("frame_origin", "blade_tip")),
+              "about: frame_origin (REP-103: the origin of the wrench's frame) or blade_tip; "
+              "the same point when wrench_frame is tip_frame_id", "-",
+              ("frame_origin", "blade_tip")),
+    Parameter("wrench_frame", "frame_id", "frame the wrench is expressed in: frame_id, or "
+              "tip_frame_id (the blade-tip frame of the pose it answers, for body/servo_cf "
+              "consumers; the moment about the tip)", "-", ("frame_id", "tip_frame_id")),
+    Parameter("tip_frame_id", "keratome_tip", "frame id of the blade-tip frame (the pose's "
+              "frame): the wrench's frame with wrench_frame tip_frame_id, the child of the "
+              "broadcast frame_id -> tip transform", "-", FRAME_NAME),
+    Parameter("world_frame_id", "world", "parent frame of the static transform broadcast to "
+              "frame_id; poses in it are accepted", "-", FRAME_NAME),
+    Parameter("eye_pose_in_world", IDENTITY, "pose of frame_id in world_frame_id: x y z, "
+              "qx qy qz qw (broadcast as the static transform world_frame_id -> frame_id)",
+              "m, -", TRANSFORM),
+    Parameter("tf_timeout_s", 0.0, "tf2 path: longest wait for the transform of a pose's "
+              "frame at its stamp; 0 = what the tf buffer holds", "s", (0.0, 1.0)),
     # input checks (changeable at run time)
     Parameter("max_blade_speed_mm_s", 10.0, "fastest blade-tip speed accepted between two "
               "poses; faster jumps are rejected (too_fast)", "mm/s", (1e-3, 1e4), False,
@@ -242,6 +268,14 @@ PARAMETERS = {p.name: p for p in (
               "a writable .rrd path, or '' (off)"),
     Parameter("rerun_spawn", False, "also stream the rerun recording to a viewer started now",
               "-", "true or false"),
+)}
+
+#: parameters declared once per name found in the node's parameter overrides; the name in
+#: the pattern stands for a frame id
+PATTERN_PARAMETERS = {p.name: p for p in (
+    Parameter(FRAME_PARAMETER.format("<name>"), IDENTITY, "pose of frame <name> in frame_id: "
+              "x y z, qx qy qz qw; a pose in <name> is transformed into frame_id (one "
+              "parameter per frame; none by default)", "m, -", TRANSFORM),
 )}
 
 #: the parameters that carry the physics of a scenario (each sets one InsertionConfig field)
@@ -299,6 +333,8 @@ def _fmt(value):
         return f"`{value}`" if value else "`''`"
     if isinstance(value, bool):
         return f"`{str(value).lower()}`"
+    if isinstance(value, (tuple, list)):
+        return "`[" + ", ".join(f"{v:g}" for v in value) + "]`"
     return f"`{value:g}`"
 
 
@@ -328,7 +364,7 @@ def docs_markdown():
               f"read-only are fixed at start-up; the rest can be changed at run time.", "",
               "| parameter | default | units | range | read-only | scenario field (SI) | "
               "meaning |", "|---|---|---|---|---|---|---|"]
-    for p in PARAMETERS.values():
+    for p in (*PARAMETERS.values(), *PATTERN_PARAMETERS.values()):
         lines.append(f"| `{p.name}` | {_fmt(p.default)} | {p.units} | {_bounds_text(p)} | "
                      f"{'yes' if p.read_only else 'no'} | "
                      f"{f'`{p.field}`' if p.field else ''} | "
@@ -353,10 +389,15 @@ def parameter_file_yaml():
             text = str(v).lower()
         elif isinstance(v, str):
             text = v or '""'
+        elif isinstance(v, tuple):
+            text = "[" + ", ".join(repr(float(x)) for x in v) + "]"
         else:
             text = repr(v)
         units = "" if p.units == "-" else f" ({p.units})"
         body.append(f"{f'    {p.name}: {text}':<43} # {p.description}{units}")
+    for p in PATTERN_PARAMETERS.values():
+        example = p.name.replace("<name>", "base")
+        body.append(f"    # {example}: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]  # {p.description}")
     return "\n".join(head + body) + "\n"
 
 

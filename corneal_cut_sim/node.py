@@ -49,7 +49,7 @@ from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
-from corneal_cut_sim import interface, markers
+from corneal_cut_sim import frames, interface, markers
 from corneal_cut_sim.config import build_config, plain
 from corneal_cut_sim.errors import CornealCutSimError, InputError
 from corneal_cut_sim.fe.errors import FEInputError, InstabilityError
@@ -89,7 +89,8 @@ STALE_CHECK_FRACTION = 0.5
 
 #: name: (default, description, (min, max) or choices or a constraint in words, read_only), as
 #: declared to ROS; from :data:`interface.PARAMETERS`
-PARAMETERS = {p.name: (p.default, p.ros_description(), p.ros_bounds(), p.read_only)
+PARAMETERS = {p.name: (list(p.default) if isinstance(p.default, tuple) else p.default,
+                       p.ros_description(), p.ros_bounds(), p.read_only)
               for p in interface.PARAMETERS.values()}
 
 
@@ -150,6 +151,9 @@ class CuttingNode(Node):
         if not self.p["marker_stress_min_pa"] < self.p["marker_stress_max_pa"]:
             raise InputError("parameter marker_stress_min_pa must be below marker_stress_max_pa")
         self.frame_id = self.p["frame_id"]
+        self.frames = self._static_frames()
+        self.wrench_frame_id = self.frame_id if self.p["wrench_frame"] == "frame_id" \
+            else self.p["tip_frame_id"]
         speed = interface.PARAMETERS["max_blade_speed_mm_s"]
         self.gate = PoseGate(self.frame_id, speed.to_si(self.p["max_blade_speed_mm_s"]),
                              self.p["max_angular_speed_rad_s"], self.p["quaternion_tolerance"],
@@ -209,6 +213,7 @@ class CuttingNode(Node):
             self.pose_sub = self.create_subscription(PoseStamped, POSE_TOPIC, self._on_pose,
                                                      POSE_QOS)
         self.reset_srv = self.create_service(Trigger, RESET_SERVICE, self._on_reset)
+        self._tf_buffer, self._tf_pub = self._open_tf()
         if self.p["marker_rate_hz"] > 0:
             self.create_timer(1.0 / self.p["marker_rate_hz"], self._on_marker_timer)
         self.create_timer(1.0 / self.p["diagnostics_rate_hz"], self._on_diagnostics_timer)
@@ -286,11 +291,119 @@ class CuttingNode(Node):
         self.get_logger().error(f"FE model failed: {self.last_error}")
         self.teleop.fault()
 
-    def _publish_wrench(self, stamp_ns, w):
-        out = WrenchStamped(header=_header(stamp_ns, self.frame_id))
+    def _publish_wrench(self, stamp_ns, w_tip, acc):
+        """Publish the wrench (6,) [F, M about the tip] in the eye frame answering the pose
+        ``acc``, in wrench_frame about wrench_reference."""
+        if self.wrench_frame_id == self.frame_id:
+            w = wrench_about(w_tip, acc.tip, self.p["wrench_reference"])
+        else:
+            w = frames.wrench_in_tip_frame(w_tip, acc.rotation)
+        out = WrenchStamped(header=_header(stamp_ns, self.wrench_frame_id))
         f, m = out.wrench.force, out.wrench.torque
         f.x, f.y, f.z, m.x, m.y, m.z = (float(v) for v in w)
         self.wrench_pub.publish(out)
+
+    # -- frames -------------------------------------------------------------------------
+    def _static_frames(self):
+        """The FrameTable of the parameters: frames.<id>.to_eye (declared for each such name
+        among the parameter overrides) and world_frame_id (through eye_pose_in_world)."""
+        pattern = interface.PATTERN_PARAMETERS[frames.FRAME_PARAMETER.format("<name>")]
+        overrides = getattr(self, "_parameter_overrides", {})
+        values = {}
+        for frame, name in sorted(frames.frame_parameter_names(overrides).items()):
+            self.declare_parameter(name, list(pattern.default), _descriptor(
+                name, pattern.default, pattern.ros_description(), pattern.bounds, True))
+            values[frame] = self.get_parameter(name).value
+        table = frames.FrameTable.from_parameters(self.frame_id, values)
+        world = self.p["world_frame_id"]
+        self.eye_in_world = frames.Transform.from_values(self.p["eye_pose_in_world"],
+                                                         "parameter eye_pose_in_world")
+        if world != self.frame_id and world not in table:
+            table.to_target[world] = self.eye_in_world.inverse()
+        return table
+
+    def _open_tf(self):
+        """(tf2 Buffer or None, TFMessage publisher of /tf or None): tf2_ros and tf2_msgs where
+        installed; logs once which path the frames take. Publishes the static world -> eye."""
+        static = sorted(f for f in self.frames.to_target if f != self.frame_id)
+        try:
+            import tf2_ros
+        except ImportError:
+            buffer = None
+            self.get_logger().info(
+                f"frames: tf2_ros not installed, static transforms from the parameters only: "
+                f"poses in {static} are transformed into {self.frame_id!r}, others rejected")
+        else:
+            buffer = tf2_ros.Buffer(node=self)
+            self._tf_listener = tf2_ros.TransformListener(buffer, self, spin_thread=True)
+            self.get_logger().info(
+                f"frames: tf2 (lookup timeout {self.p['tf_timeout_s']:g} s) after the static "
+                f"transforms of the parameters for {static}")
+        try:
+            from tf2_msgs.msg import TFMessage
+        except ImportError:
+            self.get_logger().info(
+                f"frames: tf2_msgs not installed: {self.p['world_frame_id']} -> "
+                f"{self.frame_id} and {self.frame_id} -> {self.p['tip_frame_id']} are not "
+                "broadcast")
+            return buffer, None
+        static_pub = self.create_publisher(TFMessage, interface.TF_STATIC.name,
+                                           qos_profile(interface.TF_STATIC.qos))
+        t = self._transform_msg(self.get_clock().now().nanoseconds, self.p["world_frame_id"],
+                                self.frame_id, self.eye_in_world)
+        static_pub.publish(TFMessage(transforms=[t]))
+        self._tf_static_pub = static_pub
+        return buffer, self.create_publisher(TFMessage, interface.TF.name,
+                                             qos_profile(interface.TF.qos))
+
+    @staticmethod
+    def _transform_msg(stamp_ns, parent, child, tf):
+        from geometry_msgs.msg import TransformStamped
+        t = TransformStamped(header=_header(stamp_ns, parent), child_frame_id=child)
+        tr, ro = t.transform.translation, t.transform.rotation
+        tr.x, tr.y, tr.z = (float(v) for v in tf.translation)
+        ro.x, ro.y, ro.z, ro.w = (float(v) for v in tf.quaternion)
+        return t
+
+    def _broadcast_tip(self, acc):
+        """frame_id -> tip_frame_id at the accepted pose (where tf2_msgs is installed)."""
+        if self._tf_pub is None:
+            return
+        from tf2_msgs.msg import TFMessage
+        q = np.asarray(acc.sample.quaternion, float)
+        tf = frames.Transform(acc.tip, q / np.linalg.norm(q))
+        self._tf_pub.publish(TFMessage(transforms=[self._transform_msg(
+            acc.sample.stamp_ns, self.frame_id, self.p["tip_frame_id"], tf)]))
+
+    def _tf2_lookup(self, sample):
+        """Transform from the sample's frame to frame_id through tf2 at its stamp, or None."""
+        from rclpy.duration import Duration
+        from rclpy.time import Time
+        try:
+            t = self._tf_buffer.lookup_transform(
+                self.frame_id, sample.frame_id, Time(nanoseconds=sample.stamp_ns),
+                timeout=Duration(seconds=self.p["tf_timeout_s"]))
+        except Exception:  # noqa: BLE001 - tf2's lookup, connectivity, extrapolation errors
+            return None
+        tr, ro = t.transform.translation, t.transform.rotation
+        return frames.Transform(np.array([tr.x, tr.y, tr.z]), np.array([ro.x, ro.y, ro.z, ro.w]))
+
+    def to_node_frame(self, sample):
+        """The PoseSample in frame_id: unchanged there, transformed from a known frame (the
+        parameters', then tf2's); PoseRejected('wrong_frame') from an unknown one."""
+        if sample.frame_id == self.frame_id:
+            return sample
+        tf = self.frames.lookup(sample.frame_id)
+        if tf is None and self._tf_buffer is not None:
+            tf = self._tf2_lookup(sample)
+        if tf is None:
+            via = " or tf2" if self._tf_buffer is not None else ""
+            raise PoseRejected("wrong_frame", f"pose frame_id {sample.frame_id!r} is not "
+                               f"{self.frame_id!r} and no transform from it is known "
+                               f"(parameter {frames.FRAME_PARAMETER.format(sample.frame_id)}"
+                               f"{via})")
+        p, q = tf.apply_pose(sample.position, sample.quaternion)
+        return dataclasses.replace(sample, frame_id=self.frame_id, position=p, quaternion=q)
 
     def _answer(self, sample):
         """Teleop: answer one pose at once (executor thread)."""
@@ -299,8 +412,8 @@ class CuttingNode(Node):
         except PoseRejected as rej:
             self._reject(rej, sample.stamp_ns)
             return
-        self._publish_wrench(sample.stamp_ns,
-                             wrench_about(w_tip, acc.tip, self.p["wrench_reference"]))
+        self._publish_wrench(sample.stamp_ns, w_tip, acc)
+        self._broadcast_tip(acc)
         latency = (time.perf_counter_ns() - sample.received_ns) * 1e-9
         with self._stats_lock:
             self.accepted += 1
@@ -322,8 +435,7 @@ class CuttingNode(Node):
         last = self.gate.last
         if w is None or last is None:
             return False
-        self._publish_wrench(self.get_clock().now().nanoseconds,
-                             wrench_about(w, last.tip, self.p["wrench_reference"]))
+        self._publish_wrench(self.get_clock().now().nanoseconds, w, last)
         with self._stats_lock:
             self.fade_wrenches += 1
         return True
@@ -414,8 +526,9 @@ class CuttingNode(Node):
         try:
             stamp = stamp_to_ns(msg.header.stamp.sec, msg.header.stamp.nanosec)
             p, o = msg.pose.position, msg.pose.orientation
-            sample = PoseSample(stamp, msg.header.frame_id, np.array([p.x, p.y, p.z]),
-                                np.array([o.x, o.y, o.z, o.w]), received)
+            sample = self.to_node_frame(PoseSample(
+                stamp, msg.header.frame_id, np.array([p.x, p.y, p.z]),
+                np.array([o.x, o.y, o.z, o.w]), received))
             if self.teleop is None:  # teleop: the answer runs every check at once
                 self.gate.check_static(sample)
         except PoseRejected as rej:
@@ -511,12 +624,9 @@ class CuttingNode(Node):
             self._reject(PoseRejected("solver_error", self.last_error), sample.stamp_ns)
             return
         self.gate.commit(acc)
-        out = WrenchStamped(header=_header(sample.stamp_ns, self.frame_id))
         w_tip = w
-        w = wrench_about(w, acc.tip, self.p["wrench_reference"])
-        f, m = out.wrench.force, out.wrench.torque
-        f.x, f.y, f.z, m.x, m.y, m.z = (float(v) for v in w)
-        self.wrench_pub.publish(out)
+        self._publish_wrench(sample.stamp_ns, w_tip, acc)
+        self._broadcast_tip(acc)
         latency = (time.perf_counter_ns() - sample.received_ns) * 1e-9
         self._state_stamp_ns = sample.stamp_ns
         self._model_stats = self._read_model_stats()

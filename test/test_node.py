@@ -41,6 +41,10 @@ Q_DOWN = (0.0, S2, 0.0, S2)      # blade +x pointing down (-z): rotation +90 deg
 Z_ABOVE = 0.69e-3 + 1.0e-3       # tip 1 mm above the apex (outside the tissue), m
 DT_NS = 200_000                  # 0.2 ms between poses
 V = 1e-3                         # 1 mm/s downwards
+#: a device base frame known to the module's node by parameter: origin (10, 0, 2) mm in the
+#: eye frame, axes turned +90 deg about z
+BASE_FRAME = "PSM1_base"
+BASE_TO_EYE = (0.01, 0.0, 0.002, 0.0, 0.0, S2, S2)
 WAIT_S = 90.0                    # generous: the machine is shared and the FE is slow
 
 
@@ -124,7 +128,8 @@ class Harness:
         rclpy.init(context=self.ctx)
         self.node = CuttingNode(context=self.ctx, parameter_overrides=[
             Parameter("diagnostics_rate_hz", value=20.0), Parameter("marker_rate_hz", value=20.0),
-            Parameter("queue_capacity", value=30), Parameter("mode", value="exact")])
+            Parameter("queue_capacity", value=30), Parameter("mode", value="exact"),
+            Parameter(f"frames.{BASE_FRAME}.to_eye", value=list(BASE_TO_EYE))])
         self.spy = Spy(self.node.session)
         self.closing = False
         process = self.node._process
@@ -336,12 +341,60 @@ def test_torque_is_about_the_frame_origin(fresh):
     np.testing.assert_allclose(got, expect, rtol=1e-9, atol=1e-15)
 
 
+def test_pose_in_a_configured_frame_is_transformed_and_answered(fresh):
+    """Blade tip down in PSM1_base at (0, 0, z - 2 mm): in the eye frame the tip is at
+    (10, 0, z) mm (the base's origin plus its z axis, which is the eye's), the blade frame
+    turned by Rz(90 deg): by hand R_eye = Rz90 R_base."""
+    h = fresh
+    st = h.stamps(3)
+    z = [Z_ABOVE - V * k * DT_NS * 1e-9 for k in range(3)]
+    h.publish([pose_msg(s, zk - 0.002, frame=BASE_FRAME) for s, zk in zip(st, z)])
+    got = h.wait_wrenches(3)
+    assert [stamp_ns(w.header) for w in got] == st and {w.header.frame_id for w in got} == {"eye"}
+    rz90 = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    r_base = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])  # Q_DOWN
+    for (kind, _, tip, rot), zk in zip(h.spy.calls, z):
+        np.testing.assert_allclose(tip, [0.01, 0.0, zk], atol=1e-15)
+        np.testing.assert_allclose(rot, rz90 @ r_base, atol=1e-12)
+    assert h.rejected("wrong_frame") == 0
+
+
+def test_pose_in_an_unknown_frame_is_rejected_naming_the_parameter(fresh, capfd):
+    h = fresh
+    st = h.stamps(2)
+    h.publish([pose_msg(st[0], frame="base"), pose_msg(st[1])])
+    got = h.wait_wrenches(1)
+    assert [stamp_ns(w.header) for w in got] == [st[1]]
+    assert h.rejected("wrong_frame") == 1 and len(h.spy.calls) == 1
+    assert "frames.base.to_eye" in capfd.readouterr().err
+
+
+def test_wrench_in_the_tip_frame(fresh):
+    """wrench_frame tip_frame_id: tip down, the eye-frame force (0.1, -0.2, 0.3) N and moment
+    about the tip (1e-4, 2e-4, -3e-4) N m read R^T F = (-0.3, -0.2, 0.1) N and
+    R^T M = (3e-4, 2e-4, 1e-4) N m in keratome_tip (x_blade = -z_eye, y = y, z_blade = x_eye),
+    whatever the tip's position."""
+    h = fresh
+    h.spy.override = np.array([0.1, -0.2, 0.3, 1e-4, 2e-4, -3e-4])
+    h.node.wrench_frame_id = h.node.p["tip_frame_id"]
+    try:
+        st, msgs = valid_sequence(h, 2)
+        h.publish(msgs)
+        got = h.wait_wrenches(2)
+    finally:
+        h.node.wrench_frame_id = h.node.frame_id
+    w = got[1].wrench
+    assert got[1].header.frame_id == "keratome_tip"
+    np.testing.assert_allclose([w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y,
+                                w.torque.z], [-0.3, -0.2, 0.1, 3e-4, 2e-4, 1e-4], atol=1e-15)
+
+
 # -- bad input: for each, no wrench, counted, logged, solver untouched, node still serves ------
 BAD = {
     "nan_position": (lambda s: pose_msg(s, z=math.nan), "non_finite"),
     "inf_orientation": (lambda s: pose_msg(s, q=(0.0, math.inf, 0.0, 1.0)), "non_finite"),
     "non_unit_quaternion": (lambda s: pose_msg(s, q=(0.0, 0.9, 0.0, 0.9)), "non_unit_quaternion"),
-    "wrong_frame": (lambda s: pose_msg(s, frame="world"), "wrong_frame"),
+    "wrong_frame": (lambda s: pose_msg(s, frame="unknown_base"), "wrong_frame"),
     "too_fast": (lambda s: pose_msg(s, z=Z_ABOVE - 1e-3), "too_fast"),  # 1 mm in 0.2 ms
 }
 
@@ -563,7 +616,7 @@ def test_markers(fresh):
 def test_diagnostics(fresh):
     h = fresh
     st, msgs = valid_sequence(h, 3)
-    h.pub.publish(pose_msg(st[0], frame="world"))
+    h.pub.publish(pose_msg(st[0], frame="unknown_base"))
     h.publish(msgs)
     h.wait_wrenches(3)
 
