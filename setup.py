@@ -50,6 +50,7 @@ setup(
         'console_scripts': [
             'corneal-cut-sim = corneal_cut_sim.cli:main',
             'cutting_node = corneal_cut_sim.node:main',
+            'cutting_lifecycle_node = corneal_cut_sim.node:lifecycle_main',
         ],
     },
 )

@@ -64,7 +64,10 @@ POSE = Topic("/keratome/measured_cp", "geometry_msgs/msg/PoseStamped", "subscrip
 WRENCH = Topic("/keratome/tissue_cf", "geometry_msgs/msg/WrenchStamped", "publisher",
                Qos("reliable", 100), "keratome_tissue_cf.md")
 MARKERS = Topic("/cornea/markers", "visualization_msgs/msg/MarkerArray", "publisher",
-                Qos("reliable", 1), "cornea_markers.md")
+                Qos("reliable", 1, "transient_local"), "cornea_markers.md")
+#: CRTK operating state, as a std_msgs stand-in for crtk_msgs/OperatingState
+OPERATING_STATE = Topic("/keratome/operating_state", "std_msgs/msg/String", "publisher",
+                        Qos("reliable", 1, "transient_local"), "keratome_operating_state.md")
 DIAGNOSTICS = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "publisher",
                     Qos("reliable", 10), "diagnostics.md")
 RESET = Topic("~/reset", "std_srvs/srv/Trigger", "service", None, "reset.md")
@@ -77,7 +80,7 @@ TF_STATIC = Topic("/tf_static", "tf2_msgs/msg/TFMessage", "tf",
                   Qos("reliable", 1, "transient_local"))
 
 #: the node's own interfaces, in the order of the msg_docs index
-NODE_TOPICS = (POSE, WRENCH, MARKERS, DIAGNOSTICS, RESET)
+NODE_TOPICS = (POSE, WRENCH, MARKERS, OPERATING_STATE, DIAGNOSTICS, RESET)
 
 
 # -- parameters -----------------------------------------------------------------------------

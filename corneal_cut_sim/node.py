@@ -43,13 +43,15 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from std_msgs.msg import Header
+from rclpy.qos_overriding_options import QoSOverridingOptions
+from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
-from corneal_cut_sim import frames, interface, markers
+from corneal_cut_sim import frames, interface, markers, operating_state
 from corneal_cut_sim.config import build_config, plain
 from corneal_cut_sim.errors import CornealCutSimError, InputError
 from corneal_cut_sim.fe.errors import FEInputError, InstabilityError
@@ -63,6 +65,7 @@ WRENCH_TOPIC = interface.WRENCH.name
 MARKER_TOPIC = interface.MARKERS.name
 DIAGNOSTICS_TOPIC = interface.DIAGNOSTICS.name
 RESET_SERVICE = interface.RESET.name
+STATE_TOPIC = interface.OPERATING_STATE.name
 POSE_TYPE = interface.POSE.type
 
 
@@ -73,11 +76,9 @@ def qos_profile(qos):
                       durability=DurabilityPolicy[qos.durability.upper()])
 
 
-#: best effort (matches reliable and best-effort publishers), deep history for bursts
-POSE_QOS = qos_profile(interface.POSE.qos)
-WRENCH_QOS = qos_profile(interface.WRENCH.qos)
-MARKER_QOS = qos_profile(interface.MARKERS.qos)
-DIAGNOSTICS_QOS = qos_profile(interface.DIAGNOSTICS.qos)
+def _overridable():
+    """The standard qos_overrides.<topic>.<publisher|subscription>.<policy> parameters."""
+    return QoSOverridingOptions.with_default_policies()
 
 #: an unchanged tissue state is republished this often (s) instead of at marker_rate_hz
 MARKER_KEEPALIVE_S = 1.0
@@ -126,6 +127,11 @@ class _Snapshot:
     blade: tuple
 
 
+#: the model figures of the diagnostics while there is no model (not configured)
+_NO_MODEL = dict.fromkeys(("model_time_s", "solver_step_s", "kinetic_energy_j",
+                           "internal_energy_j", "deleted_elements"), math.nan)
+
+
 def session_config(params):
     """InsertionConfig from the node parameters (dict name -> value, node units): the config
     files' scenario with the set physics parameters over it (unset ones keep the files'
@@ -134,13 +140,17 @@ def session_config(params):
     return build_config(overrides={**interface.config_overrides(params), "half": False})
 
 
-class CuttingNode(Node):
-    """See the module docstring. ``session``: an already built CuttingSession to drive instead
-    of building one from the parameters (tests, replay); the physics parameters are then only
-    reported, not applied."""
+class CuttingCore:
+    """The cutting node's behaviour, on any rclpy node class: :class:`CuttingNode` (a plain
+    node, the default executable) and :class:`corneal_cut_sim.lifecycle.CuttingLifecycleNode`
+    (managed) mix it in. The stages, in the lifecycle's words: :meth:`_declare` (parameters,
+    diagnostics, operating state), :meth:`_configure` (the pressurised eye, the outputs, the FE
+    worker), :meth:`_activate` (the pose subscription and output timers), :meth:`_deactivate`,
+    :meth:`_cleanup`. ``session``: an already built CuttingSession to drive instead of building
+    one from the parameters (tests, replay); the physics parameters are then only reported, not
+    applied."""
 
-    def __init__(self, node_name="cutting_node", *, session=None, **kwargs):
-        super().__init__(node_name, **kwargs)
+    def _declare(self):
         self.p = {}
         for name, (default, description, bounds, read_only) in PARAMETERS.items():
             self.declare_parameter(name, default,
@@ -159,21 +169,13 @@ class CuttingNode(Node):
                              self.p["max_angular_speed_rad_s"], self.p["quaternion_tolerance"],
                              self.p["max_time_gap_s"])
         self.add_on_set_parameters_callback(self._on_set_parameters)
-
         self.config = session_config(self.p)
-        self.get_logger().info("scenario: " + json.dumps(
-            {"parameters": interface.parameter_values(self.config), "config": plain(self.config)},
-            sort_keys=True))
-        if session is None:
-            from corneal_cut_sim.scenario.session import CuttingSession
-            t0 = time.perf_counter()
-            session = CuttingSession(self.config)
-            self.get_logger().info(f"pressurised eye built in {time.perf_counter() - t0:.1f} s: "
-                                   f"{len(session.mesh.elems)} elements, "
-                                   f"IOP {self.p['iop_mmhg']:g} mmHg, mesh {self.p['mesh']}")
-        self.session = session
-        self.recorder = self._make_recorder()
-        self._rec_t0_ns = None
+        self.mode = self.p["mode"]
+        self.session = self.teleop = self._worker = self.recorder = None
+        self.pose_sub = self.wrench_pub = self.marker_pub = self.reset_srv = None
+        self._tf_buffer = self._tf_pub = self._tf_static_pub = None
+        self._timers = []                        # the output timers of the active state
+        self.active = False
 
         # state shared between the executor thread(s) and the worker
         self._model_lock = threading.Lock()      # held while the session is touched
@@ -191,7 +193,7 @@ class CuttingNode(Node):
         self._total = [0.0, 0.0]
         self._version = 0                        # bumps on every state change
         self._state_stamp_ns = None              # stamp of the pose the model is at
-        self._model_stats = self._read_model_stats()
+        self._model_stats = _NO_MODEL
         self._snapshot_wanted = False
         self._pending = None
         self._published_version, self._published_wall = -1, -math.inf
@@ -202,43 +204,140 @@ class CuttingNode(Node):
         #                                          last FE update
         self.last_error = ""
 
-        self.wrench_pub = self.create_publisher(WrenchStamped, WRENCH_TOPIC, WRENCH_QOS)
-        self.marker_pub = self.create_publisher(MarkerArray, MARKER_TOPIC, MARKER_QOS)
-        self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
-        events = SubscriptionEventCallbacks(incompatible_type=self._on_incompatible_type)
-        try:
-            self.pose_sub = self.create_subscription(PoseStamped, POSE_TOPIC, self._on_pose,
-                                                     POSE_QOS, event_callbacks=events)
-        except Exception:  # an rmw without the incompatible-type event
-            self.pose_sub = self.create_subscription(PoseStamped, POSE_TOPIC, self._on_pose,
-                                                     POSE_QOS)
-        self.reset_srv = self.create_service(Trigger, RESET_SERVICE, self._on_reset)
-        self._tf_buffer, self._tf_pub = self._open_tf()
-        if self.p["marker_rate_hz"] > 0:
-            self.create_timer(1.0 / self.p["marker_rate_hz"], self._on_marker_timer)
+        self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
+                                              qos_profile(interface.DIAGNOSTICS.qos),
+                                              qos_overriding_options=_overridable())
         self.create_timer(1.0 / self.p["diagnostics_rate_hz"], self._on_diagnostics_timer)
+        self.operating_state = operating_state.OperatingState()
+        self.state_pub = self.create_publisher(String, STATE_TOPIC,
+                                               qos_profile(interface.OPERATING_STATE.qos),
+                                               qos_overriding_options=_overridable())
+        self._update_operating_state()
+        self._tf_buffer, self._tf_pub = self._open_tf()
 
-        self.mode = self.p["mode"]
-        self.teleop = None
+    def _output_publisher(self, msg_type, topic):
+        """A publisher of an output (an :class:`interface.Topic`) that only an active node
+        sends (the lifecycle node: a lifecycle publisher), with the
+        qos_overrides.<topic>.publisher.* parameters."""
+        return self.create_publisher(msg_type, topic.name, qos_profile(topic.qos),
+                                     qos_overriding_options=_overridable())
+
+    def _configure(self, session=None):
+        """Build and pressurise the eye (compiles the kernels on a first run), open the outputs
+        and start the FE worker."""
+        self._update_operating_state(busy=True)
+        self.get_logger().info("scenario: " + json.dumps(
+            {"parameters": interface.parameter_values(self.config), "config": plain(self.config)},
+            sort_keys=True))
+        if session is None:
+            from corneal_cut_sim.scenario.session import CuttingSession
+            t0 = time.perf_counter()
+            session = CuttingSession(self.config)
+            self.get_logger().info(f"pressurised eye built in {time.perf_counter() - t0:.1f} s: "
+                                   f"{len(session.mesh.elems)} elements, "
+                                   f"IOP {self.p['iop_mmhg']:g} mmHg, mesh {self.p['mesh']}")
+        self.session = session
+        self.recorder = self._make_recorder()
+        self._rec_t0_ns = None
+        self.gate.reset()
+        self._model_stats = self._read_model_stats()
+        self.wrench_pub = self._output_publisher(WrenchStamped, interface.WRENCH)
+        self.marker_pub = self._output_publisher(MarkerArray, interface.MARKERS)
+        self.reset_srv = self.create_service(Trigger, RESET_SERVICE, self._on_reset)
+        self._stop = False
         if self.mode == "teleop":
             self.teleop = self._make_teleop()
-            self._fade_timer = self.create_timer(FADE_TICK_S, self._on_fade_timer)
-            self._fade_timer.cancel()   # runs only while a stale-input fade is published
-            self.create_timer(min(0.02, STALE_CHECK_FRACTION * self.p["stale_timeout_s"]),
-                              self._on_stale_timer)
-            self._worker = None
             cpus = self.teleop.worker.cpus
             pin = f"FE worker on core {sorted(cpus)}" if cpus else "FE worker not pinned"
-            how = f"teleop, {pin}, max force {self.p['max_force_n']:g} N"
+            self._how = f"teleop, {pin}, max force {self.p['max_force_n']:g} N"
         else:
             self._worker = threading.Thread(target=self._run, name="cutting_node_fe",
                                             daemon=True)
             self._worker.start()
-            how = f"exact, queue {self.p['queue_capacity']} poses"
+            self._how = f"exact, queue {self.p['queue_capacity']} poses"
+        self._update_operating_state(busy=False)
+
+    def _activate(self):
+        """Subscribe to the poses; start the marker timer (and teleop's stale-input timers)."""
+        events = SubscriptionEventCallbacks(incompatible_type=self._on_incompatible_type)
+        # best effort (matches reliable and best-effort publishers), deep history for bursts
+        try:
+            self.pose_sub = self.create_subscription(
+                PoseStamped, POSE_TOPIC, self._on_pose, qos_profile(interface.POSE.qos),
+                event_callbacks=events, qos_overriding_options=_overridable())
+        except Exception:  # an rmw without the incompatible-type event
+            self.pose_sub = self.create_subscription(
+                PoseStamped, POSE_TOPIC, self._on_pose, qos_profile(interface.POSE.qos),
+                qos_overriding_options=_overridable())
+        self._marker_timer = None
+        if self.p["marker_rate_hz"] > 0:
+            self._marker_timer = self.create_timer(1.0 / self.p["marker_rate_hz"],
+                                                   self._on_marker_timer)
+            self._timers.append(self._marker_timer)
+        if self.teleop is not None:
+            self._fade_timer = self.create_timer(FADE_TICK_S, self._on_fade_timer)
+            self._fade_timer.cancel()   # runs only while a stale-input fade is published
+            self._timers += [self._fade_timer, self.create_timer(
+                min(0.02, STALE_CHECK_FRACTION * self.p["stale_timeout_s"]),
+                self._on_stale_timer)]
+        self.active = True
+        self._update_operating_state()
         self.get_logger().info(
             f"ready: {self.pose_sub.topic_name} -> {self.wrench_pub.topic_name}, frame "
             f"{self.frame_id!r}, max blade speed {self.p['max_blade_speed_mm_s']:g} mm/s, "
-            f"{how}")
+            f"{self._how}")
+
+    def _deactivate(self):
+        """No more poses taken, no output; the model state is kept. Exact: waits for the pose
+        being stepped; the queued ones are rejected (reason deactivated)."""
+        self.active = False
+        if self.pose_sub is not None:
+            self.destroy_subscription(self.pose_sub)
+            self.pose_sub = None
+        for t in self._timers:
+            self.destroy_timer(t)
+        self._timers = []
+        with self._model_lock:
+            self._drop_queue("deactivated")
+        self._update_operating_state()
+
+    def _cleanup(self):
+        """Stop the FE worker, close the outputs, free the model."""
+        if self.active:
+            self._deactivate()
+        with self._cv:
+            self._stop = True
+            self._cv.notify_all()
+        if self._worker is not None and self._worker.is_alive():
+            self._worker.join(timeout=30.0)
+        if self.teleop is not None:
+            self.teleop.worker.stop()
+        self.close_recording()
+        for attr in ("wrench_pub", "marker_pub"):
+            pub = getattr(self, attr)
+            if pub is not None:
+                self.destroy_publisher(pub)
+                setattr(self, attr, None)
+        if self.reset_srv is not None:
+            self.destroy_service(self.reset_srv)
+        self.session = self.teleop = self._worker = self.recorder = self.reset_srv = None
+        self._model_stats = _NO_MODEL
+        self._update_operating_state()
+
+    # -- CRTK operating state -----------------------------------------------------------
+    def _update_operating_state(self, busy=None):
+        """Publish the operating state when it changed: ENABLED while active, DISABLED
+        otherwise, FAULT on the guard's FAULT (teleop) or a solver error (exact) until
+        ~/reset; is_busy while the eye is built and pressurised."""
+        fault = self.last_error or (self.teleop is not None
+                                    and self.teleop.guard.state == "FAULT")
+        if self.active:
+            state = operating_state.FAULT if fault else operating_state.ENABLED
+        else:
+            state = operating_state.DISABLED
+        if self.operating_state.set(state, busy=busy) and self.context.ok():
+            self.state_pub.publish(String(data=self.operating_state.json()))
+
 
     # -- teleop -------------------------------------------------------------------------
     def _make_teleop(self):
@@ -290,6 +389,7 @@ class CuttingNode(Node):
                            "until ~/reset")
         self.get_logger().error(f"FE model failed: {self.last_error}")
         self.teleop.fault()
+        self._update_operating_state()
 
     def _publish_wrench(self, stamp_ns, w_tip, acc):
         """Publish the wrench (6,) [F, M about the tip] in the eye frame answering the pose
@@ -348,13 +448,15 @@ class CuttingNode(Node):
                 "broadcast")
             return buffer, None
         static_pub = self.create_publisher(TFMessage, interface.TF_STATIC.name,
-                                           qos_profile(interface.TF_STATIC.qos))
+                                           qos_profile(interface.TF_STATIC.qos),
+                                           qos_overriding_options=_overridable())
         t = self._transform_msg(self.get_clock().now().nanoseconds, self.p["world_frame_id"],
                                 self.frame_id, self.eye_in_world)
         static_pub.publish(TFMessage(transforms=[t]))
         self._tf_static_pub = static_pub
         return buffer, self.create_publisher(TFMessage, interface.TF.name,
-                                             qos_profile(interface.TF.qos))
+                                             qos_profile(interface.TF.qos),
+                                             qos_overriding_options=_overridable())
 
     @staticmethod
     def _transform_msg(stamp_ns, parent, child, tf):
@@ -423,6 +525,7 @@ class CuttingNode(Node):
         """Teleop: stale input -> FAULT; starts the fade timer when there is a fade to publish."""
         if self._fade_timer.is_canceled() and self._fade_step():
             self._fade_timer.reset()
+        self._update_operating_state()
 
     def _on_fade_timer(self):
         if not self._fade_step():
@@ -622,6 +725,7 @@ class CuttingNode(Node):
             self.get_logger().error(f"FE model failed: {self.last_error}")
             self._reset_locked()  # first, so that poses counted after the failure are kept
             self._reject(PoseRejected("solver_error", self.last_error), sample.stamp_ns)
+            self._update_operating_state()
             return
         self.gate.commit(acc)
         w_tip = w
@@ -654,15 +758,20 @@ class CuttingNode(Node):
                          s.blade_triangles())
 
     # -- reset --------------------------------------------------------------------------
-    def _reset_locked(self):
-        """Restore the pressurised state (model lock held); queued poses are rejected."""
+    def _drop_queue(self, reason):
+        """Reject the queued poses with ``reason`` (model lock held); their number."""
         with self._cv:
             dropped, self._queue = len(self._queue), collections.deque()
         if dropped:
             with self._stats_lock:
-                self.rejected["reset"] += dropped
-            self.get_logger().warning(f"rejected {dropped} queued pose(s) [reset]: discarded "
-                                      "by the reset")
+                self.rejected[reason] += dropped
+            self.get_logger().warning(f"rejected {dropped} queued pose(s) [{reason}]: "
+                                      f"discarded by the {reason.removesuffix('d')}")
+        return dropped
+
+    def _reset_locked(self):
+        """Restore the pressurised state (model lock held); queued poses are rejected."""
+        dropped = self._drop_queue("reset")
         self.session.reset()
         self.gate.reset()
         self._state_stamp_ns = None
@@ -698,6 +807,7 @@ class CuttingNode(Node):
 
     def _on_reset(self, request, response):
         dropped = self.reset()
+        self._update_operating_state()
         response.success = True
         response.message = (f"pressurised initial state restored; {dropped} queued pose(s) "
                             "discarded; the next pose is placed as the first")
@@ -728,12 +838,13 @@ class CuttingNode(Node):
 
     # -- diagnostics --------------------------------------------------------------------
     def _count_foreign_publishers(self):
-        infos = self.get_publishers_info_by_topic(self.pose_sub.topic_name)
+        topic = self.resolve_topic_name(POSE_TOPIC)
+        infos = self.get_publishers_info_by_topic(topic)
         n = sum(1 for i in infos if i.topic_type != POSE_TYPE)
         if n > self.foreign_publishers:
             types = sorted({i.topic_type for i in infos if i.topic_type != POSE_TYPE})
             self.get_logger().warning(
-                f"{n} publisher(s) of {types} on {self.pose_sub.topic_name}: not {POSE_TYPE}, "
+                f"{n} publisher(s) of {types} on {topic}: not {POSE_TYPE}, "
                 "their messages never reach this node")
         self.foreign_publishers = n
         return n
@@ -800,6 +911,7 @@ class CuttingNode(Node):
                 ("fe_core_pinned", w.pinned)]
 
     def _on_diagnostics_timer(self):
+        self._update_operating_state()
         d = self.diagnostics()
         st = DiagnosticStatus(name=f"{self.get_name()}: FE cutting model",
                               hardware_id="corneal_cut_sim")
@@ -822,30 +934,81 @@ class CuttingNode(Node):
 
     # -- shutdown -----------------------------------------------------------------------
     def destroy_node(self):
-        with self._cv:
-            self._stop = True
-            self._cv.notify_all()
-        if self._worker is not None and self._worker.is_alive():
-            self._worker.join(timeout=30.0)
-        if self.teleop is not None:
-            self.teleop.worker.stop()
-        self.close_recording()
+        self._cleanup()
         return super().destroy_node()
 
 
-def main(args=None):
-    """Console script ``cutting_node``: spin the node until Ctrl-C."""
+class CuttingNode(CuttingCore, Node):
+    """The cutting node as a plain rclpy node: configured and active once built. See the
+    module docstring and :class:`CuttingCore`."""
+
+    def __init__(self, node_name="cutting_node", *, session=None, **kwargs):
+        Node.__init__(self, node_name, **kwargs)
+        self._declare()
+        self._configure(session)
+        self._activate()
+
+
+class CuttingLifecycleNode(CuttingCore, LifecycleNode):
+    """The cutting node as a managed (lifecycle) node, same parameters and topics.
+    ``configure`` builds and pressurises the eye (compiling the kernels on a first run, is_busy
+    meanwhile) and opens the outputs; ``activate`` subscribes to the poses and enables the
+    outputs; ``deactivate`` stops both and keeps the model's state; ``cleanup`` frees it.
+    /diagnostics and the operating state are published in every state."""
+
+    def __init__(self, node_name="cutting_node", *, session=None, **kwargs):
+        LifecycleNode.__init__(self, node_name, **kwargs)
+        self._given_session = session
+        self._declare()
+
+    def _output_publisher(self, msg_type, topic):
+        return self.create_lifecycle_publisher(msg_type, topic.name, qos_profile(topic.qos),
+                                               qos_overriding_options=_overridable())
+
+    def on_configure(self, state):
+        try:
+            self._configure(self._given_session)
+        except CornealCutSimError as exc:
+            self.get_logger().error(f"configure failed: {exc}")
+            self._cleanup()
+            return TransitionCallbackReturn.FAILURE
+        if self.teleop is not None and getattr(self, "place_executor", False):
+            self.place_executor_thread()  # this callback runs on the executor's thread
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state):
+        result = super().on_activate(state)  # the outputs first: no answer is lost
+        self._activate()
+        return result
+
+    def on_deactivate(self, state):
+        self._deactivate()  # the input first: nothing is answered into a disabled output
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state):
+        self._cleanup()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state):
+        self._cleanup()
+        return TransitionCallbackReturn.SUCCESS
+
+
+def main(args=None, node_class=None):
+    """Console script ``cutting_node``: spin the node until Ctrl-C (``node_class``: default
+    :class:`CuttingNode`)."""
     from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     rclpy.init(args=args)
     node = None
     try:
         try:
-            node = CuttingNode()
+            node = (node_class or CuttingNode)()
         except (CornealCutSimError, InvalidParameterValueException,
                 InvalidParameterTypeException) as exc:
             print(f"cutting_node: error: {exc}", file=sys.stderr)
             return 2
+        node.place_executor = True
         if node.teleop is not None:
             node.place_executor_thread()
         executor = SingleThreadedExecutor()
@@ -858,6 +1021,12 @@ def main(args=None):
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def lifecycle_main(args=None):
+    """Console script ``cutting_lifecycle_node``: the managed node, unconfigured until a
+    lifecycle manager (or ``ros2 lifecycle set``) configures and activates it."""
+    return main(args, CuttingLifecycleNode)
 
 
 if __name__ == "__main__":

@@ -26,6 +26,7 @@ REASONS = (
     "inside_tissue",         # first pose after a reset puts the blade inside the tissue
     "queue_full",            # the FIFO in front of the solver was full
     "reset",                 # queued, then discarded by a ~/reset call
+    "deactivated",           # queued, then discarded by the managed node's deactivate
     "solver_error",          # the solver refused or blew up (the model is reset then)
 )
 

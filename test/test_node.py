@@ -718,7 +718,7 @@ def test_parameter_file_is_loaded(h):
 
 
 # -- msg_docs/ against the running node ---------------------------------------------------------
-STANDARD = {"/rosout", "/parameter_events", "/clock"}
+STANDARD = {"/rosout", "/parameter_events", "/clock", "/tf", "/tf_static"}  # tf: with tf2_msgs
 PARAM_SERVICES = ("describe_parameters", "get_parameter_types", "get_parameters",
                   "list_parameters", "set_parameters", "set_parameters_atomically",
                   "get_type_description")
@@ -790,25 +790,35 @@ def test_cli_node_refuses_bad_parameter():
 
 
 def test_node_process_with_remapping_to_a_haptic_master(h):
-    """The README command: the node as its own process, wrench remapped to a servo_cf topic."""
+    """The msg_docs command: the node as its own process, its pose and wrench remapped to a
+    dVRK arm's CRTK topics (the wrench to the device's servo_cf)."""
     cmd = [sys.executable, "-m", "corneal_cut_sim", "node", "--ros-args",
            "--params-file", str(ROOT / "config" / "cutting_node.yaml"),
-           "-r", "__node:=cutting_node_proc", "-r", f"{POSE_TOPIC}:=/haptic/measured_cp",
-           "-r", "/keratome/tissue_cf:=/haptic/servo_cf", "-p", "marker_rate_hz:=0.0"]
+           "-r", "__node:=cutting_node_proc", "-r", f"{POSE_TOPIC}:=/PSM1/measured_cp",
+           "-r", "/keratome/tissue_cf:=/PSM1/servo_cf", "-p", "marker_rate_hz:=0.0"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     got = []
-    sub = h.tester.create_subscription(WrenchStamped, "/haptic/servo_cf", got.append, 100)
-    pub = h.tester.create_publisher(PoseStamped, "/haptic/measured_cp", 100)
+    sub = h.tester.create_subscription(WrenchStamped, "/PSM1/servo_cf", got.append, 100)
+    pub = h.tester.create_publisher(PoseStamped, "/PSM1/measured_cp", 100)
     try:
         wait_for(lambda: pub.get_subscription_count() >= 1
-                 and h.tester.count_publishers("/haptic/servo_cf") >= 1
+                 and h.tester.count_publishers("/PSM1/servo_cf") >= 1
                  or proc.poll() is not None, 120, "the node process")
         assert proc.poll() is None, proc.stdout.read()
-        st = h.stamps(3)
-        for k, s in enumerate(st):
-            pub.publish(pose_msg(s, Z_ABOVE - V * k * DT_NS * 1e-9))
-        wait_for(lambda: len(got) >= 3, WAIT_S, "wrenches on /haptic/servo_cf")
-        assert [stamp_ns(w.header) for w in got] == st
+        # the subscription is best effort: a pose sent while the match is still forming may be
+        # lost, so poses go on (10 ms apart in stamp and wall time) until three are answered
+        sent, t0, z = [], h.stamps(1)[0], Z_ABOVE
+
+        def answered():
+            sent.append(t0 + len(sent) * 10_000_000)
+            pub.publish(pose_msg(sent[-1], z - V * (sent[-1] - t0) * 1e-9))
+            time.sleep(0.01)
+            return len(got) >= 3 or proc.poll() is not None
+        wait_for(answered, WAIT_S, "wrenches on /PSM1/servo_cf")
+        assert proc.poll() is None, proc.stdout.read()
+        stamps = [stamp_ns(w.header) for w in got]
+        assert set(stamps) <= set(sent) and stamps == sorted(stamps)
+        h.next_stamp = sent[-1] + 1_000_000_000
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=30) == 0
     finally:
