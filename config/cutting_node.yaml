@@ -56,6 +56,11 @@
     solver_threads: 0                       # numba threads of the FE step; 0 = numba's default (exact), 1 (teleop)
     marker_rate_hz: 20.0                    # rate of /cornea/markers; 0 = off (Hz)
     diagnostics_rate_hz: 1.0                # rate of /diagnostics (Hz)
+    expected_pose_rate_hz: 0.0              # input rate status: the expected pose rate, WARN outside it by more than pose_rate_tolerance; 0 = any rate (Hz)
+    pose_rate_tolerance: 0.1                # input rate status: accepted relative deviation from expected_pose_rate_hz
+    pose_rate_window: 5                     # input rate status: the rate is measured over this many diagnostics reports
+    stamp_min_delay_s: -1.0                 # input stamps status: ERROR for a pose stamped more than -this in the future of the node's clock (s)
+    stamp_max_delay_s: 5.0                  # input stamps status: ERROR for a pose stamped more than this in the past of the node's clock (s)
     marker_stress_min_pa: 1000.0            # von Mises stress drawn blue (log scale) (Pa)
     marker_stress_max_pa: 1000000.0         # von Mises stress drawn red (log scale) (Pa)
     rerun_path: ""                          # write a rerun recording of the node's state (force, wrench, meshes at marker_rate_hz) to this .rrd file; '' = off (needs rerun-sdk)

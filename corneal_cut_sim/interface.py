@@ -261,6 +261,16 @@ PARAMETERS = {p.name: p for p in (
               "(exact), 1 (teleop)", "-", (0, 256)),
     Parameter("marker_rate_hz", 20.0, f"rate of {MARKERS.name}; 0 = off", "Hz", (0.0, 100.0)),
     Parameter("diagnostics_rate_hz", 1.0, f"rate of {DIAGNOSTICS.name}", "Hz", (0.1, 100.0)),
+    Parameter("expected_pose_rate_hz", 0.0, "input rate status: the expected pose rate, WARN "
+              "outside it by more than pose_rate_tolerance; 0 = any rate", "Hz", (0.0, 1e5)),
+    Parameter("pose_rate_tolerance", 0.1, "input rate status: accepted relative deviation "
+              "from expected_pose_rate_hz", "-", (0.0, 1.0)),
+    Parameter("pose_rate_window", 5, "input rate status: the rate is measured over this many "
+              "diagnostics reports", "-", (1, 1000)),
+    Parameter("stamp_min_delay_s", -1.0, "input stamps status: ERROR for a pose stamped more "
+              "than -this in the future of the node's clock", "s", (-1e6, 0.0)),
+    Parameter("stamp_max_delay_s", 5.0, "input stamps status: ERROR for a pose stamped more "
+              "than this in the past of the node's clock", "s", (0.0, 1e6)),
     Parameter("marker_stress_min_pa", 1e3, "von Mises stress drawn blue (log scale)", "Pa",
               (1.0, 1e9)),
     Parameter("marker_stress_max_pa", 1e6, "von Mises stress drawn red (log scale)", "Pa",

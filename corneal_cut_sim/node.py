@@ -51,7 +51,7 @@ from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
-from corneal_cut_sim import frames, interface, markers, operating_state
+from corneal_cut_sim import frames, interface, markers, node_diagnostics, operating_state
 from corneal_cut_sim.config import build_config, plain
 from corneal_cut_sim.errors import CornealCutSimError, InputError
 from corneal_cut_sim.fe.errors import FEInputError, InstabilityError
@@ -203,6 +203,15 @@ class CuttingCore:
         self._steps_seen = None                  # teleop: (solver steps, model time) at the
         #                                          last FE update
         self.last_error = ""
+        now_s = self._now_s()
+        rate = self.p["expected_pose_rate_hz"]
+        self._rate = node_diagnostics.FrequencyStatus(
+            rate, rate if rate > 0 else math.inf, self.p["pose_rate_tolerance"],
+            self.p["pose_rate_window"], now_s)
+        self._stamp_status = node_diagnostics.StampStatus(self.p["stamp_min_delay_s"],
+                                                          self.p["stamp_max_delay_s"])
+        self._win = node_diagnostics.WindowCounts()
+        self._report_s = now_s                   # node clock at the last diagnostics report
 
         self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
                                               qos_profile(interface.DIAGNOSTICS.qos),
@@ -324,6 +333,9 @@ class CuttingCore:
         self._model_stats = _NO_MODEL
         self._update_operating_state()
 
+    def _now_s(self):
+        return self.get_clock().now().nanoseconds * 1e-9
+
     # -- CRTK operating state -----------------------------------------------------------
     def _update_operating_state(self, busy=None):
         """Publish the operating state when it changed: ENABLED while active, DISABLED
@@ -402,6 +414,7 @@ class CuttingCore:
         f, m = out.wrench.force, out.wrench.torque
         f.x, f.y, f.z, m.x, m.y, m.z = (float(v) for v in w)
         self.wrench_pub.publish(out)
+        self._win.add("wrenches")
 
     # -- frames -------------------------------------------------------------------------
     def _static_frames(self):
@@ -519,6 +532,7 @@ class CuttingCore:
         latency = (time.perf_counter_ns() - sample.received_ns) * 1e-9
         with self._stats_lock:
             self.accepted += 1
+            self._win.add("accepted")
             self._latency.add(latency)
 
     def _on_stale_timer(self):
@@ -625,9 +639,12 @@ class CuttingCore:
         received = time.perf_counter_ns()
         with self._stats_lock:
             self.received += 1
+        self._win.add("received")
+        self._rate.event()
         stamp = None
         try:
             stamp = stamp_to_ns(msg.header.stamp.sec, msg.header.stamp.nanosec)
+            self._stamp_status.tick(stamp * 1e-9, self._now_s())
             p, o = msg.pose.position, msg.pose.orientation
             sample = self.to_node_frame(PoseSample(
                 stamp, msg.header.frame_id, np.array([p.x, p.y, p.z]),
@@ -659,6 +676,7 @@ class CuttingCore:
     def _reject(self, rej, stamp_ns=None):
         """Count and log (first of each reason at once, then at most once a second)."""
         now = time.monotonic()
+        self._win.add("rejected." + rej.reason)
         with self._stats_lock:
             self.rejected[rej.reason] += 1
             last, suppressed = self._log_state.get(rej.reason, (-math.inf, 0))
@@ -736,6 +754,7 @@ class CuttingCore:
         self._model_stats = self._read_model_stats()
         with self._stats_lock:
             self.accepted += 1
+            self._win.add("accepted")
             self._version += 1
             self._latency.add(latency)
         if self.recorder is not None:
@@ -763,6 +782,7 @@ class CuttingCore:
         with self._cv:
             dropped, self._queue = len(self._queue), collections.deque()
         if dropped:
+            self._win.add("rejected." + reason, dropped)
             with self._stats_lock:
                 self.rejected[reason] += dropped
             self.get_logger().warning(f"rejected {dropped} queued pose(s) [{reason}]: "
@@ -791,6 +811,7 @@ class CuttingCore:
         if self.teleop is not None:
             dropped = self.teleop.reset()
             with self._model_lock:
+                self._clear_counts()
                 self.last_error = ""
                 self._state_stamp_ns = None
                 self._model_stats = self._read_model_stats()
@@ -802,8 +823,19 @@ class CuttingCore:
                 self._published_version = -1
             return dropped
         with self._model_lock:
+            self._clear_counts()
             self.last_error = ""
             return self._reset_locked()
+
+    def _clear_counts(self):
+        """The totals of the diagnostics start again (model lock held): the poses still queued
+        count as received (a reset rejects them next)."""
+        with self._cv:
+            queued = len(self._queue)
+        self._win.take()
+        with self._stats_lock:
+            self.rejected = dict.fromkeys(REASONS, 0)
+            self.received, self.accepted, self.fade_wrenches = queued, 0, 0
 
     def _on_reset(self, request, response):
         dropped = self.reset()
@@ -850,8 +882,11 @@ class CuttingCore:
         return n
 
     def diagnostics(self):
-        """The counters and model figures as an ordered dict name -> value (also on /diagnostics)."""
+        """The counters and model figures as an ordered dict name -> value (also on
+        /diagnostics); ``window*`` keys: the counts since the last call (the reporting window),
+        the others since start-up or the last ~/reset."""
         foreign = self._count_foreign_publishers()
+        win_counts = self._win.take()
         with self._stats_lock:
             n_lat, *latency = self._latency.take()
             if n_lat:  # a window without wrenches (the last message) keeps the last figures
@@ -881,11 +916,20 @@ class CuttingCore:
         ])
         for reason in REASONS:
             out[f"rejected.{reason}"] = rejected[reason]
+        out.update([("window_poses_received", win_counts.get("received", 0)),
+                    ("window_poses_accepted", win_counts.get("accepted", 0)),
+                    ("window_rejected_total", sum(v for k, v in win_counts.items()
+                                                  if k.startswith("rejected."))),
+                    *((f"window.rejected.{r}", win_counts.get(f"rejected.{r}", 0))
+                      for r in REASONS),
+                    ("window_wrenches_published", win_counts.get("wrenches", 0))])
         out.update([("latency_poses", n_lat), ("latency_p50_s", p50), ("latency_p99_s", p99),
                     ("latency_max_s", pmax), ("skipped_input_time_s", self.gate.skipped_s),
                     ("foreign_type_publishers", foreign),
                     ("incompatible_type_events", incompatible),
-                    ("last_error", self.last_error), ("mode", self.mode)])
+                    ("last_error", self.last_error), ("mode", self.mode),
+                    ("configured", self.session is not None),
+                    ("operating_state", self.operating_state.state)])
         if self.teleop is not None:
             out.update(self._teleop_diagnostics())
         return out
@@ -912,23 +956,17 @@ class CuttingCore:
 
     def _on_diagnostics_timer(self):
         self._update_operating_state()
+        now_s = self._now_s()
         d = self.diagnostics()
-        st = DiagnosticStatus(name=f"{self.get_name()}: FE cutting model",
-                              hardware_id="corneal_cut_sim")
-        st.level, st.message = DiagnosticStatus.OK, "ok"
-        if d.get("state") == "FAULT":  # stale input is WARN (it recovers by itself)
-            st.level = DiagnosticStatus.ERROR if self.last_error else DiagnosticStatus.WARN
-            st.message = f"FAULT ({d['fault_reason']}): the wrench fades to zero" \
-                + (f"; {self.last_error}" if self.last_error else "")
-        elif self.last_error:
-            st.level, st.message = DiagnosticStatus.ERROR, self.last_error
-        elif d["rejected_total"] or d["foreign_type_publishers"]:
-            st.level, st.message = DiagnosticStatus.WARN, \
-                f"{d['rejected_total']} pose(s) rejected, {d['foreign_type_publishers']} " \
-                "foreign-type publisher(s) on the pose topic"
-        st.values = [KeyValue(key=k, value=(f"{v:.6g}" if isinstance(v, float) else str(v)))
-                     for k, v in d.items()]
-        arr = DiagnosticArray(status=[st])
+        window_s, self._report_s = now_s - self._report_s, now_s
+        inp, solver, output = node_diagnostics.statuses(d, REASONS, window_s)
+        arr = DiagnosticArray()
+        for st in (inp, self._rate.run(now_s), self._stamp_status.run(), solver, output):
+            arr.status.append(DiagnosticStatus(
+                level=bytes([st.level]), name=f"{self.get_name()}: {st.name}",
+                message=st.message, hardware_id="corneal_cut_sim",
+                values=[KeyValue(key=k, value=(f"{v:.6g}" if isinstance(v, float) else str(v)))
+                        for k, v in st.values]))
         arr.header.stamp = self.get_clock().now().to_msg()
         self.diag_pub.publish(arr)
 

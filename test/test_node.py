@@ -562,10 +562,14 @@ def test_solver_failure_is_counted_and_model_reset(fresh):
     assert "test blow-up" in h.node.diagnostics()["last_error"]
     wait_for(lambda: any(m.markers[0].action == Marker.DELETEALL for _, m in list(h.markers)),
              10, "DELETEALL after the failure")
-    wait_for(lambda: any(d.status[0].level == DiagnosticStatus.ERROR for _, d in list(h.diags)),
-             10, "diagnostics at ERROR")
+    wait_for(lambda: any(d.status[3].level == DiagnosticStatus.ERROR
+                         and "test blow-up" in d.status[3].message for _, d in list(h.diags)),
+             10, "the solver status at ERROR")
     h.node.reset()  # ~/reset acknowledges the failure
     assert h.node.last_error == ""
+    n = len(h.diags)
+    wait_for(lambda: len(h.diags) > n + 1, 10, "a report after the reset")
+    assert h.diags[-1][1].status[3].level == DiagnosticStatus.OK
 
 
 # -- reset, markers, diagnostics, clock ---------------------------------------------------------
@@ -622,14 +626,22 @@ def test_diagnostics(fresh):
 
     def values():
         for _, d in reversed(list(h.diags)):
-            v = {kv.key: kv.value for kv in d.status[0].values}
+            v = {kv.key: kv.value for st in d.status for kv in st.values}
             if v.get("rejected.wrong_frame") not in (None, str(h.base_rejected["wrong_frame"])) \
                     and v.get("poses_accepted") == str(h.base_accepted + 3) \
                     and float(v["model_time_s"]) > 0:
-                return d.status[0], v
+                return d, v
     wait_for(lambda: values() is not None, 10, "diagnostics with the rejection")
-    status, v = values()
-    assert status.level == DiagnosticStatus.WARN and status.hardware_id == "corneal_cut_sim"
+    arr, v = values()
+    names = [st.name for st in arr.status]
+    assert names == [f"cutting_node: {n}" for n in ("input", "input rate", "input stamps",
+                                                    "solver", "output")]
+    assert {st.hardware_id for st in arr.status} == {"corneal_cut_sim"}
+    # the rejection set WARN in the report of its window (or a later one in which the last
+    # poses came), the solver is fine
+    assert any(d.status[0].level == DiagnosticStatus.WARN and "wrong_frame: 1" in
+               d.status[0].message for _, d in list(h.diags))
+    assert arr.status[3].level == DiagnosticStatus.OK
     for key in ("real_time_factor", "solver_step_s", "kinetic_to_internal_energy",
                 "deleted_elements", "queue_length", "latency_p99_s", "model_time_s"):
         assert key in v, key
