@@ -2,11 +2,21 @@
 
 Topics (CRTK names, remappable; each documented in msg_docs/):
 
-- sub ``/keratome/measured_cp`` geometry_msgs/PoseStamped: blade-tip pose in ``frame_id``;
-- pub ``/keratome/tissue_cf`` geometry_msgs/WrenchStamped: one per accepted pose, same stamp;
-- pub ``/cornea/markers`` visualization_msgs/MarkerArray at ``marker_rate_hz``;
-- pub ``/diagnostics`` diagnostic_msgs/DiagnosticArray at ``diagnostics_rate_hz``;
+- sub ``/keratome/measured_cp`` geometry_msgs/PoseStamped: blade-tip pose in ``frame_id`` or a
+  known frame (:mod:`corneal_cut_sim.frames`: parameters ``frames.<name>.to_eye``, tf2 where
+  installed), transformed into ``frame_id``;
+- pub ``/keratome/tissue_cf`` geometry_msgs/WrenchStamped: one per accepted pose, same stamp,
+  in ``frame_id`` or the tip frame (``wrench_frame``);
+- pub ``/cornea/markers`` visualization_msgs/MarkerArray at ``marker_rate_hz`` (latched);
+- pub ``/keratome/operating_state`` std_msgs/String: the CRTK state as JSON, on change (latched);
+- pub ``/diagnostics`` diagnostic_msgs/DiagnosticArray at ``diagnostics_rate_hz``
+  (:mod:`corneal_cut_sim.node_diagnostics`);
+- pub ``/tf_static``, ``/tf`` tf2_msgs/TFMessage only where tf2_msgs is installed;
 - srv ``~/reset`` std_srvs/Trigger.
+
+Every publisher and the subscription take the ``qos_overrides.<topic>.*`` parameters. Two
+node classes share :class:`CuttingCore`: :class:`CuttingNode` (plain, console script
+``cutting_node``) and :class:`CuttingLifecycleNode` (managed, ``cutting_lifecycle_node``).
 
 Modes (parameter ``mode``). ``teleop`` (the default, for a haptic master): every accepted
 pose is answered at once, in the subscription callback, from the FE's latest local model
