@@ -369,6 +369,44 @@ def test_pose_in_an_unknown_frame_is_rejected_naming_the_parameter(fresh, capfd)
     assert "frames.base.to_eye" in capfd.readouterr().err
 
 
+class FakeTfBuffer:
+    """tf2_ros.Buffer's lookup_transform for one frame (tf2_ros is not in the pip wheels):
+    ``camera`` 5 mm along x of the eye frame, unrotated; any other frame raises as tf2 does."""
+
+    def __init__(self):
+        self.calls = []
+
+    def lookup_transform(self, target, source, time, timeout):
+        from geometry_msgs.msg import TransformStamped
+        self.calls.append((target, source, time.nanoseconds, timeout.nanoseconds))
+        if source != "camera":
+            raise LookupError(f"{source} does not exist")  # tf2's LookupException
+        t = TransformStamped()
+        t.transform.translation.x = 0.005
+        t.transform.rotation.w = 1.0
+        return t
+
+
+def test_tf2_path_looks_up_the_pose_frame_at_its_stamp(fresh):
+    h = fresh
+    buf = FakeTfBuffer()
+    h.node._tf_buffer = buf
+    try:
+        st = h.stamps(3)
+        h.publish([pose_msg(st[0], frame="camera"), pose_msg(st[1], frame="nowhere"),
+                   pose_msg(st[2], Z_ABOVE - V * 2 * DT_NS * 1e-9, frame="camera")])
+        got = h.wait_wrenches(2)
+    finally:
+        h.node._tf_buffer = None
+    assert [stamp_ns(w.header) for w in got] == [st[0], st[2]]
+    assert [c[1:3] for c in buf.calls] == [("camera", st[0]), ("nowhere", st[1]),
+                                           ("camera", st[2])]
+    assert {c[0] for c in buf.calls} == {"eye"}
+    assert buf.calls[0][3] == int(h.node.p["tf_timeout_s"] * 1e9)
+    np.testing.assert_allclose(h.spy.calls[0][2], [0.005, 0.0, Z_ABOVE], atol=1e-15)
+    assert h.rejected("wrong_frame") == 1
+
+
 def test_wrench_in_the_tip_frame(fresh):
     """wrench_frame tip_frame_id: tip down, the eye-frame force (0.1, -0.2, 0.3) N and moment
     about the tip (1e-4, 2e-4, -3e-4) N m read R^T F = (-0.3, -0.2, 0.1) N and
@@ -802,12 +840,14 @@ def test_cli_node_refuses_bad_parameter():
 
 
 def test_node_process_with_remapping_to_a_haptic_master(h):
-    """The msg_docs command: the node as its own process, its pose and wrench remapped to a
-    dVRK arm's CRTK topics (the wrench to the device's servo_cf)."""
+    """The README command: the node as its own process, its pose and wrench remapped to a
+    dVRK arm's CRTK topics (the wrench to the device's servo_cf), the poses in the arm's base
+    frame given on the command line."""
     cmd = [sys.executable, "-m", "corneal_cut_sim", "node", "--ros-args",
            "--params-file", str(ROOT / "config" / "cutting_node.yaml"),
            "-r", "__node:=cutting_node_proc", "-r", f"{POSE_TOPIC}:=/PSM1/measured_cp",
-           "-r", "/keratome/tissue_cf:=/PSM1/servo_cf", "-p", "marker_rate_hz:=0.0"]
+           "-r", "/keratome/tissue_cf:=/PSM1/servo_cf", "-p", "marker_rate_hz:=0.0",
+           "-p", f"frames.{BASE_FRAME}.to_eye:=[{', '.join(map(repr, BASE_TO_EYE))}]"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     got = []
     sub = h.tester.create_subscription(WrenchStamped, "/PSM1/servo_cf", got.append, 100)
@@ -823,13 +863,15 @@ def test_node_process_with_remapping_to_a_haptic_master(h):
 
         def answered():
             sent.append(t0 + len(sent) * 10_000_000)
-            pub.publish(pose_msg(sent[-1], z - V * (sent[-1] - t0) * 1e-9))
+            pub.publish(pose_msg(sent[-1], z - 0.002 - V * (sent[-1] - t0) * 1e-9,
+                                 frame=BASE_FRAME))  # the arm's base frame, as in the README
             time.sleep(0.01)
             return len(got) >= 3 or proc.poll() is not None
         wait_for(answered, WAIT_S, "wrenches on /PSM1/servo_cf")
         assert proc.poll() is None, proc.stdout.read()
         stamps = [stamp_ns(w.header) for w in got]
         assert set(stamps) <= set(sent) and stamps == sorted(stamps)
+        assert {w.header.frame_id for w in got} == {"eye"}
         h.next_stamp = sent[-1] + 1_000_000_000
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=30) == 0

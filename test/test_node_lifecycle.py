@@ -2,6 +2,11 @@
 a client node: unconfigured -> configure (the eye built, is_busy meanwhile) -> activate
 (poses answered) -> deactivate (no output, state kept) -> activate -> deactivate -> cleanup
 (freed). No wrench leaves the node while it is not active."""
+import signal
+import subprocess
+import sys
+import time
+
 import pytest
 
 from deps import require
@@ -124,3 +129,93 @@ def test_transitions_and_no_wrench_from_an_inactive_node(ros):
         assert d["poses_accepted"] == 5 and d["model_time_s"] != d["model_time_s"]
     finally:
         ros.remove(node)
+
+
+def test_teleop_deactivate_stops_the_fade_and_cleanup_stops_the_fe_worker(ros):
+    """Teleop: poses answered while active; deactivated mid-motion, the stale-input fade (a
+    timer of the active state) sends nothing; cleanup stops the FE thread."""
+    node = ros.add(CuttingLifecycleNode(f"{NAME}_teleop", context=ros.ctx, session=ros.session,
+                                        parameter_overrides=[
+                                            Parameter("marker_rate_hz", value=0.0),
+                                            Parameter("executor_priority", value=0)]))
+    t = ros.tester
+    change = t.create_client(ChangeState, f"/{NAME}_teleop/change_state")
+    wrenches, _ = ros.keep(WrenchStamped, "/keratome/tissue_cf")
+    pub = t.create_publisher(PoseStamped, POSE_TOPIC, 100)
+
+    def transition(tid):
+        req = ChangeState.Request()
+        req.transition.id = tid
+        assert ros.call(change, req, f"transition {tid}").success, tid
+
+    try:
+        transition(Transition.TRANSITION_CONFIGURE)
+        worker = node.teleop.worker
+        assert worker._thread.is_alive()
+        transition(Transition.TRANSITION_ACTIVATE)
+        wait_for(lambda: pub.get_subscription_count() >= 1, "the pose subscription")
+        stamp0 = 7_000_000_000_000
+        sent = [stamp0 + k * 1_000_000 for k in range(5)]
+        for k, s in enumerate(sent):
+            pub.publish(pose_msg(s, Z_ABOVE - 1e-3 * k * 1e-3))
+        wait_for(lambda: len(wrenches) >= 5, "5 answers")
+        transition(Transition.TRANSITION_DEACTIVATE)
+        assert node._timers == [] and node.pose_sub is None
+        # the guard goes stale (no pose), but nothing publishes its fade any more: a wrench
+        # leaked into the disabled output after this would come before the next active one
+        node.wrench_pub.publish(WrenchStamped())
+        transition(Transition.TRANSITION_ACTIVATE)
+        wait_for(lambda: pub.get_subscription_count() >= 1, "the pose subscription again")
+        pub.publish(pose_msg(sent[-1] + 1_000_000, Z_ABOVE - 5e-6))
+        wait_for(lambda: any(stamp_ns(w.header) == sent[-1] + 1_000_000 for w in wrenches),
+                 "the answer after re-activation")
+        stamps = [stamp_ns(w.header) for w in wrenches]
+        assert stamps[:5] == sent and 0 not in stamps
+        assert all(stamp_ns(w.header) in sent or stamp_ns(w.header) > sent[-1] for w in wrenches)
+        transition(Transition.TRANSITION_DEACTIVATE)
+        transition(Transition.TRANSITION_CLEANUP)
+        assert not worker._thread.is_alive() and node.teleop is None
+    finally:
+        ros.remove(node)
+
+
+def test_console_script_starts_unconfigured_and_serves_once_activated(ros):
+    """cutting_lifecycle_node (lifecycle_main) as its own process, driven by a client."""
+    name = "cutting_lifecycle_proc"
+    cmd = [sys.executable, "-c", "import sys; from corneal_cut_sim.node import lifecycle_main; "
+           "sys.exit(lifecycle_main(sys.argv))", "--ros-args", "-r", f"__node:={name}",
+           "-p", "mode:=exact", "-p", "marker_rate_hz:=0.0",
+           "-r", f"{POSE_TOPIC}:=/lc_proc/measured_cp", "-r", "/keratome/tissue_cf:=/lc_proc/cf"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    t = ros.tester
+    get = t.create_client(GetState, f"/{name}/get_state")
+    change = t.create_client(ChangeState, f"/{name}/change_state")
+    got, sub = ros.keep(WrenchStamped, "/lc_proc/cf")
+    pub = t.create_publisher(PoseStamped, "/lc_proc/measured_cp", 100)
+    try:
+        wait_for(lambda: get.service_is_ready() or proc.poll() is not None, "the process")
+        assert proc.poll() is None, proc.stdout.read()
+        assert ros.call(get, GetState.Request(), "get_state").current_state.id == \
+            State.PRIMARY_STATE_UNCONFIGURED
+        for tid in (Transition.TRANSITION_CONFIGURE, Transition.TRANSITION_ACTIVATE):
+            req = ChangeState.Request()
+            req.transition.id = tid
+            assert ros.call(change, req, f"transition {tid}").success
+        wait_for(lambda: pub.get_subscription_count() >= 1, "the pose subscription")
+        sent, t0 = [], 9_000_000_000_000
+
+        def answered():  # best effort: poses go on until one is answered
+            sent.append(t0 + len(sent) * 10_000_000)
+            pub.publish(pose_msg(sent[-1], Z_ABOVE - V * (sent[-1] - t0) * 1e-9))
+            time.sleep(0.01)
+            return bool(got) or proc.poll() is not None
+        wait_for(answered, "an answer")
+        assert stamp_ns(got[0].header) in sent
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=30) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        t.destroy_subscription(sub)
+        t.destroy_publisher(pub)
