@@ -228,6 +228,7 @@ class CuttingCore:
                                               qos_overriding_options=_overridable())
         self.create_timer(1.0 / self.p["diagnostics_rate_hz"], self._on_diagnostics_timer)
         self.operating_state = operating_state.OperatingState()
+        self._state_lock = threading.Lock()
         self.state_pub = self.create_publisher(String, STATE_TOPIC,
                                                qos_profile(interface.OPERATING_STATE.qos),
                                                qos_overriding_options=_overridable())
@@ -316,8 +317,9 @@ class CuttingCore:
         for t in self._timers:
             self.destroy_timer(t)
         self._timers = []
-        with self._model_lock:
-            self._drop_queue("deactivated")
+        if self.teleop is None:  # exact (teleop queues nothing; its FE keeps the lock long)
+            with self._model_lock:
+                self._drop_queue("deactivated")
         self._update_operating_state()
 
     def _cleanup(self):
@@ -357,8 +359,9 @@ class CuttingCore:
             state = operating_state.FAULT if fault else operating_state.ENABLED
         else:
             state = operating_state.DISABLED
-        if self.operating_state.set(state, busy=busy) and self.context.ok():
-            self.state_pub.publish(String(data=self.operating_state.json()))
+        with self._state_lock:  # set and sent in one order from the worker and the executor
+            if self.operating_state.set(state, busy=busy) and self.context.ok():
+                self.state_pub.publish(String(data=self.operating_state.json()))
 
 
     # -- teleop -------------------------------------------------------------------------

@@ -7,7 +7,6 @@ object in a std_msgs/String (msg_docs/keratome_operating_state.md):
 ``is_homed`` is always true.
 """
 import json
-import threading
 
 DISABLED, ENABLED, FAULT = "DISABLED", "ENABLED", "FAULT"
 #: the states this node takes (CRTK's PAUSED is never used)
@@ -15,11 +14,11 @@ STATES = (DISABLED, ENABLED, FAULT)
 
 
 class OperatingState:
-    """The current state; :meth:`set` says whether it changed (publish then)."""
+    """The current state; :meth:`set` says whether it changed (publish then). Not
+    thread-safe: the caller serialises set-and-publish."""
 
     def __init__(self):
         self.state, self.is_busy, self.is_homed = DISABLED, False, True
-        self._lock = threading.Lock()
         self._sent = None
 
     def set(self, state, busy=None):
@@ -27,13 +26,12 @@ class OperatingState:
         fields differ from those last reported (the first call always reports)."""
         if state not in STATES:
             raise ValueError(f"operating state must be one of {STATES}, got {state!r}")
-        with self._lock:
-            self.state = state
-            if busy is not None:
-                self.is_busy = bool(busy)
-            now = self.fields()
-            changed, self._sent = now != self._sent, now
-            return changed
+        self.state = state
+        if busy is not None:
+            self.is_busy = bool(busy)
+        now = self.fields()
+        changed, self._sent = now != self._sent, now
+        return changed
 
     def fields(self):
         return {"state": self.state, "is_homed": self.is_homed, "is_busy": self.is_busy}
