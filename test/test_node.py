@@ -767,6 +767,34 @@ def test_parameter_file_is_loaded(h):
         rclpy.shutdown(context=ctx)
 
 
+def test_frame_parameter_from_a_parameter_file(h, tmp_path):
+    """frames.<name>.to_eye is declared for each name the parameter file gives (and read-only);
+    a malformed one refuses the start, naming it."""
+    path = tmp_path / "frames.yaml"
+    path.write_text("/**:\n  ros__parameters:\n    mode: exact\n"
+                    "    frames.base.to_eye: [0.001, 0.002, 0.003, 0.0, 0.0, 0.0, 1.0]\n"
+                    "    frames.bad.to_eye: [0.0, 0.0, 0.0, 0.0, 0.0, 0.5, 0.5]\n")
+    ctx = Context()
+    rclpy.init(context=ctx, args=["cutting_node", "--ros-args", "--params-file", str(path),
+                                  "-r", f"{POSE_TOPIC}:=/unused/measured_cp"])
+    try:
+        from corneal_cut_sim.errors import InputError
+        with pytest.raises(InputError, match=r"frames\.bad\.to_eye.*not unit"):
+            CuttingNode("cutting_node_frames_bad", context=ctx, session=h.node.session)
+        node = CuttingNode("cutting_node_frames", context=ctx, session=h.node.session,
+                           parameter_overrides=[Parameter("frames.bad.to_eye",
+                                                          value=[0.0] * 6 + [1.0])])
+        try:
+            np.testing.assert_allclose(node.frames.lookup("base").translation,
+                                       [0.001, 0.002, 0.003])
+            assert node.describe_parameters(["frames.base.to_eye"])[0].read_only
+            assert sorted(node.frames.to_target) == ["bad", "base", "eye", "world"]
+        finally:
+            node.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)
+
+
 # -- msg_docs/ against the running node ---------------------------------------------------------
 STANDARD = {"/rosout", "/parameter_events", "/clock", "/tf", "/tf_static"}  # tf: with tf2_msgs
 PARAM_SERVICES = ("describe_parameters", "get_parameter_types", "get_parameters",
