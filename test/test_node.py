@@ -41,6 +41,10 @@ Q_DOWN = (0.0, S2, 0.0, S2)      # blade +x pointing down (-z): rotation +90 deg
 Z_ABOVE = 0.69e-3 + 1.0e-3       # tip 1 mm above the apex (outside the tissue), m
 DT_NS = 200_000                  # 0.2 ms between poses
 V = 1e-3                         # 1 mm/s downwards
+#: a device base frame known to the module's node by parameter: origin (10, 0, 2) mm in the
+#: eye frame, axes turned +90 deg about z
+BASE_FRAME = "PSM1_base"
+BASE_TO_EYE = (0.01, 0.0, 0.002, 0.0, 0.0, S2, S2)
 WAIT_S = 90.0                    # generous: the machine is shared and the FE is slow
 
 
@@ -124,7 +128,8 @@ class Harness:
         rclpy.init(context=self.ctx)
         self.node = CuttingNode(context=self.ctx, parameter_overrides=[
             Parameter("diagnostics_rate_hz", value=20.0), Parameter("marker_rate_hz", value=20.0),
-            Parameter("queue_capacity", value=30), Parameter("mode", value="exact")])
+            Parameter("queue_capacity", value=30), Parameter("mode", value="exact"),
+            Parameter(f"frames.{BASE_FRAME}.to_eye", value=list(BASE_TO_EYE))])
         self.spy = Spy(self.node.session)
         self.closing = False
         process = self.node._process
@@ -336,12 +341,98 @@ def test_torque_is_about_the_frame_origin(fresh):
     np.testing.assert_allclose(got, expect, rtol=1e-9, atol=1e-15)
 
 
+def test_pose_in_a_configured_frame_is_transformed_and_answered(fresh):
+    """Blade tip down in PSM1_base at (0, 0, z - 2 mm): in the eye frame the tip is at
+    (10, 0, z) mm (the base's origin plus its z axis, which is the eye's), the blade frame
+    turned by Rz(90 deg): by hand R_eye = Rz90 R_base."""
+    h = fresh
+    st = h.stamps(3)
+    z = [Z_ABOVE - V * k * DT_NS * 1e-9 for k in range(3)]
+    h.publish([pose_msg(s, zk - 0.002, frame=BASE_FRAME) for s, zk in zip(st, z)])
+    got = h.wait_wrenches(3)
+    assert [stamp_ns(w.header) for w in got] == st and {w.header.frame_id for w in got} == {"eye"}
+    rz90 = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    r_base = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])  # Q_DOWN
+    for (kind, _, tip, rot), zk in zip(h.spy.calls, z):
+        np.testing.assert_allclose(tip, [0.01, 0.0, zk], atol=1e-15)
+        np.testing.assert_allclose(rot, rz90 @ r_base, atol=1e-12)
+    assert h.rejected("wrong_frame") == 0
+
+
+def test_pose_in_an_unknown_frame_is_rejected_naming_the_parameter(fresh, capfd):
+    h = fresh
+    st = h.stamps(2)
+    h.publish([pose_msg(st[0], frame="base"), pose_msg(st[1])])
+    got = h.wait_wrenches(1)
+    assert [stamp_ns(w.header) for w in got] == [st[1]]
+    assert h.rejected("wrong_frame") == 1 and len(h.spy.calls) == 1
+    assert "frames.base.to_eye" in capfd.readouterr().err
+
+
+class FakeTfBuffer:
+    """tf2_ros.Buffer's lookup_transform for one frame (tf2_ros is not in the pip wheels):
+    ``camera`` 5 mm along x of the eye frame, unrotated; any other frame raises as tf2 does."""
+
+    def __init__(self):
+        self.calls = []
+
+    def lookup_transform(self, target, source, time, timeout):
+        from geometry_msgs.msg import TransformStamped
+        self.calls.append((target, source, time.nanoseconds, timeout.nanoseconds))
+        if source != "camera":
+            raise LookupError(f"{source} does not exist")  # tf2's LookupException
+        t = TransformStamped()
+        t.transform.translation.x = 0.005
+        t.transform.rotation.w = 1.0
+        return t
+
+
+def test_tf2_path_looks_up_the_pose_frame_at_its_stamp(fresh):
+    h = fresh
+    buf = FakeTfBuffer()
+    h.node._tf_buffer = buf
+    try:
+        st = h.stamps(3)
+        h.publish([pose_msg(st[0], frame="camera"), pose_msg(st[1], frame="nowhere"),
+                   pose_msg(st[2], Z_ABOVE - V * 2 * DT_NS * 1e-9, frame="camera")])
+        got = h.wait_wrenches(2)
+    finally:
+        h.node._tf_buffer = None
+    assert [stamp_ns(w.header) for w in got] == [st[0], st[2]]
+    assert [c[1:3] for c in buf.calls] == [("camera", st[0]), ("nowhere", st[1]),
+                                           ("camera", st[2])]
+    assert {c[0] for c in buf.calls} == {"eye"}
+    assert buf.calls[0][3] == int(h.node.p["tf_timeout_s"] * 1e9)
+    np.testing.assert_allclose(h.spy.calls[0][2], [0.005, 0.0, Z_ABOVE], atol=1e-15)
+    assert h.rejected("wrong_frame") == 1
+
+
+def test_wrench_in_the_tip_frame(fresh):
+    """wrench_frame tip_frame_id: tip down, the eye-frame force (0.1, -0.2, 0.3) N and moment
+    about the tip (1e-4, 2e-4, -3e-4) N m read R^T F = (-0.3, -0.2, 0.1) N and
+    R^T M = (3e-4, 2e-4, 1e-4) N m in keratome_tip (x_blade = -z_eye, y = y, z_blade = x_eye),
+    whatever the tip's position."""
+    h = fresh
+    h.spy.override = np.array([0.1, -0.2, 0.3, 1e-4, 2e-4, -3e-4])
+    h.node.wrench_frame_id = h.node.p["tip_frame_id"]
+    try:
+        st, msgs = valid_sequence(h, 2)
+        h.publish(msgs)
+        got = h.wait_wrenches(2)
+    finally:
+        h.node.wrench_frame_id = h.node.frame_id
+    w = got[1].wrench
+    assert got[1].header.frame_id == "keratome_tip"
+    np.testing.assert_allclose([w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y,
+                                w.torque.z], [-0.3, -0.2, 0.1, 3e-4, 2e-4, 1e-4], atol=1e-15)
+
+
 # -- bad input: for each, no wrench, counted, logged, solver untouched, node still serves ------
 BAD = {
     "nan_position": (lambda s: pose_msg(s, z=math.nan), "non_finite"),
     "inf_orientation": (lambda s: pose_msg(s, q=(0.0, math.inf, 0.0, 1.0)), "non_finite"),
     "non_unit_quaternion": (lambda s: pose_msg(s, q=(0.0, 0.9, 0.0, 0.9)), "non_unit_quaternion"),
-    "wrong_frame": (lambda s: pose_msg(s, frame="world"), "wrong_frame"),
+    "wrong_frame": (lambda s: pose_msg(s, frame="unknown_base"), "wrong_frame"),
     "too_fast": (lambda s: pose_msg(s, z=Z_ABOVE - 1e-3), "too_fast"),  # 1 mm in 0.2 ms
 }
 
@@ -509,10 +600,14 @@ def test_solver_failure_is_counted_and_model_reset(fresh):
     assert "test blow-up" in h.node.diagnostics()["last_error"]
     wait_for(lambda: any(m.markers[0].action == Marker.DELETEALL for _, m in list(h.markers)),
              10, "DELETEALL after the failure")
-    wait_for(lambda: any(d.status[0].level == DiagnosticStatus.ERROR for _, d in list(h.diags)),
-             10, "diagnostics at ERROR")
+    wait_for(lambda: any(d.status[3].level == DiagnosticStatus.ERROR
+                         and "test blow-up" in d.status[3].message for _, d in list(h.diags)),
+             10, "the solver status at ERROR")
     h.node.reset()  # ~/reset acknowledges the failure
     assert h.node.last_error == ""
+    n = len(h.diags)
+    wait_for(lambda: len(h.diags) > n + 1, 10, "a report after the reset")
+    assert h.diags[-1][1].status[3].level == DiagnosticStatus.OK
 
 
 # -- reset, markers, diagnostics, clock ---------------------------------------------------------
@@ -563,20 +658,28 @@ def test_markers(fresh):
 def test_diagnostics(fresh):
     h = fresh
     st, msgs = valid_sequence(h, 3)
-    h.pub.publish(pose_msg(st[0], frame="world"))
+    h.pub.publish(pose_msg(st[0], frame="unknown_base"))
     h.publish(msgs)
     h.wait_wrenches(3)
 
     def values():
         for _, d in reversed(list(h.diags)):
-            v = {kv.key: kv.value for kv in d.status[0].values}
+            v = {kv.key: kv.value for st in d.status for kv in st.values}
             if v.get("rejected.wrong_frame") not in (None, str(h.base_rejected["wrong_frame"])) \
                     and v.get("poses_accepted") == str(h.base_accepted + 3) \
                     and float(v["model_time_s"]) > 0:
-                return d.status[0], v
+                return d, v
     wait_for(lambda: values() is not None, 10, "diagnostics with the rejection")
-    status, v = values()
-    assert status.level == DiagnosticStatus.WARN and status.hardware_id == "corneal_cut_sim"
+    arr, v = values()
+    names = [st.name for st in arr.status]
+    assert names == [f"cutting_node: {n}" for n in ("input", "input rate", "input stamps",
+                                                    "solver", "output")]
+    assert {st.hardware_id for st in arr.status} == {"corneal_cut_sim"}
+    # the rejection set WARN in the report of its window (or a later one in which the last
+    # poses came), the solver is fine
+    assert any(d.status[0].level == DiagnosticStatus.WARN and "wrong_frame: 1" in
+               d.status[0].message for _, d in list(h.diags))
+    assert arr.status[3].level == DiagnosticStatus.OK
     for key in ("real_time_factor", "solver_step_s", "kinetic_to_internal_energy",
                 "deleted_elements", "queue_length", "latency_p99_s", "model_time_s"):
         assert key in v, key
@@ -664,8 +767,36 @@ def test_parameter_file_is_loaded(h):
         rclpy.shutdown(context=ctx)
 
 
+def test_frame_parameter_from_a_parameter_file(h, tmp_path):
+    """frames.<name>.to_eye is declared for each name the parameter file gives (and read-only);
+    a malformed one refuses the start, naming it."""
+    path = tmp_path / "frames.yaml"
+    path.write_text("/**:\n  ros__parameters:\n    mode: exact\n"
+                    "    frames.base.to_eye: [0.001, 0.002, 0.003, 0.0, 0.0, 0.0, 1.0]\n"
+                    "    frames.bad.to_eye: [0.0, 0.0, 0.0, 0.0, 0.0, 0.5, 0.5]\n")
+    ctx = Context()
+    rclpy.init(context=ctx, args=["cutting_node", "--ros-args", "--params-file", str(path),
+                                  "-r", f"{POSE_TOPIC}:=/unused/measured_cp"])
+    try:
+        from corneal_cut_sim.errors import InputError
+        with pytest.raises(InputError, match=r"frames\.bad\.to_eye.*not unit"):
+            CuttingNode("cutting_node_frames_bad", context=ctx, session=h.node.session)
+        node = CuttingNode("cutting_node_frames", context=ctx, session=h.node.session,
+                           parameter_overrides=[Parameter("frames.bad.to_eye",
+                                                          value=[0.0] * 6 + [1.0])])
+        try:
+            np.testing.assert_allclose(node.frames.lookup("base").translation,
+                                       [0.001, 0.002, 0.003])
+            assert node.describe_parameters(["frames.base.to_eye"])[0].read_only
+            assert sorted(node.frames.to_target) == ["bad", "base", "eye", "world"]
+        finally:
+            node.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)
+
+
 # -- msg_docs/ against the running node ---------------------------------------------------------
-STANDARD = {"/rosout", "/parameter_events", "/clock"}
+STANDARD = {"/rosout", "/parameter_events", "/clock", "/tf", "/tf_static"}  # tf: with tf2_msgs
 PARAM_SERVICES = ("describe_parameters", "get_parameter_types", "get_parameters",
                   "list_parameters", "set_parameters", "set_parameters_atomically",
                   "get_type_description")
@@ -737,25 +868,39 @@ def test_cli_node_refuses_bad_parameter():
 
 
 def test_node_process_with_remapping_to_a_haptic_master(h):
-    """The README command: the node as its own process, wrench remapped to a servo_cf topic."""
+    """The README command: the node as its own process, its pose and wrench remapped to a
+    dVRK arm's CRTK topics (the wrench to the device's servo_cf), the poses in the arm's base
+    frame given on the command line."""
     cmd = [sys.executable, "-m", "corneal_cut_sim", "node", "--ros-args",
            "--params-file", str(ROOT / "config" / "cutting_node.yaml"),
-           "-r", "__node:=cutting_node_proc", "-r", f"{POSE_TOPIC}:=/haptic/measured_cp",
-           "-r", "/keratome/tissue_cf:=/haptic/servo_cf", "-p", "marker_rate_hz:=0.0"]
+           "-r", "__node:=cutting_node_proc", "-r", f"{POSE_TOPIC}:=/PSM1/measured_cp",
+           "-r", "/keratome/tissue_cf:=/PSM1/servo_cf", "-p", "marker_rate_hz:=0.0",
+           "-p", f"frames.{BASE_FRAME}.to_eye:=[{', '.join(map(repr, BASE_TO_EYE))}]"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     got = []
-    sub = h.tester.create_subscription(WrenchStamped, "/haptic/servo_cf", got.append, 100)
-    pub = h.tester.create_publisher(PoseStamped, "/haptic/measured_cp", 100)
+    sub = h.tester.create_subscription(WrenchStamped, "/PSM1/servo_cf", got.append, 100)
+    pub = h.tester.create_publisher(PoseStamped, "/PSM1/measured_cp", 100)
     try:
         wait_for(lambda: pub.get_subscription_count() >= 1
-                 and h.tester.count_publishers("/haptic/servo_cf") >= 1
+                 and h.tester.count_publishers("/PSM1/servo_cf") >= 1
                  or proc.poll() is not None, 120, "the node process")
         assert proc.poll() is None, proc.stdout.read()
-        st = h.stamps(3)
-        for k, s in enumerate(st):
-            pub.publish(pose_msg(s, Z_ABOVE - V * k * DT_NS * 1e-9))
-        wait_for(lambda: len(got) >= 3, WAIT_S, "wrenches on /haptic/servo_cf")
-        assert [stamp_ns(w.header) for w in got] == st
+        # the subscription is best effort: a pose sent while the match is still forming may be
+        # lost, so poses go on (10 ms apart in stamp and wall time) until three are answered
+        sent, t0, z = [], h.stamps(1)[0], Z_ABOVE
+
+        def answered():
+            sent.append(t0 + len(sent) * 10_000_000)
+            pub.publish(pose_msg(sent[-1], z - 0.002 - V * (sent[-1] - t0) * 1e-9,
+                                 frame=BASE_FRAME))  # the arm's base frame, as in the README
+            time.sleep(0.01)
+            return len(got) >= 3 or proc.poll() is not None
+        wait_for(answered, WAIT_S, "wrenches on /PSM1/servo_cf")
+        assert proc.poll() is None, proc.stdout.read()
+        stamps = [stamp_ns(w.header) for w in got]
+        assert set(stamps) <= set(sent) and stamps == sorted(stamps)
+        assert {w.header.frame_id for w in got} == {"eye"}
+        h.next_stamp = sent[-1] + 1_000_000_000
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=30) == 0
     finally:
