@@ -44,7 +44,7 @@
     max_blade_speed_mm_s: 10.0              # fastest blade-tip speed accepted between two poses; faster jumps are rejected (too_fast) (mm/s)
     max_angular_speed_rad_s: 2.0            # fastest blade rotation accepted between two poses (rotation_too_fast) (rad/s)
     quaternion_tolerance: 0.0001            # largest accepted | |q| - 1 | of the pose orientation
-    max_time_gap_s: 0.1                     # the model advances at most this long between two poses (teleop: between two FE updates); a longer pause in the input is skipped (s)
+    max_time_gap_s: 0.1                     # the model advances at most this long between two poses; a longer pause in the input is skipped (s)
     mode: teleop                            # teleop: each pose answered at once from the FE's latest local model (the FE on its own thread, latest pose wins); exact: each pose stepped by the FE in order, its FE wrench published (replay, validation)
     max_force_n: 2.0                        # teleop: a published force above this is scaled down to it (the whole wrench) (N)
     max_force_step_n: 0.005                 # teleop: largest change of the published force from one pose to the next (rate limit; x pose rate = N/s) (N)
@@ -52,6 +52,7 @@
     output_ramp_s: 0.1                      # teleop: time the wrench takes to fade to zero on stale input or a solver fault, and back after recovery or a reset (s)
     executor_priority: 10                   # teleop, node process: SCHED_FIFO priority of the executor thread (the answering path) where the OS grants it; 0 = normal scheduling
     max_stiffness_n_m: 2000.0               # teleop: bound on the local model's stiffness: the eigenvalues of dF/dx are clipped to [-this, 0] (N/m)
+    fe_update_max_s: 0.005                  # teleop: model time one FE update covers at most; an FE slower than real time moves the blade to the newest pose in this time (the model is rate-independent) and stays about one update behind the hand (s)
     queue_capacity: 100                     # exact: poses waiting for the solver before new ones are rejected (queue_full)
     solver_threads: 0                       # numba threads of the FE step; 0 = numba's default (exact), 1 (teleop)
     marker_rate_hz: 20.0                    # rate of /cornea/markers; 0 = off (Hz)

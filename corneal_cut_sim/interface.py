@@ -233,8 +233,7 @@ PARAMETERS = {p.name: p for p in (
     Parameter("quaternion_tolerance", 1e-4, "largest accepted | |q| - 1 | of the pose "
               "orientation", "-", (1e-12, 0.1), False),
     Parameter("max_time_gap_s", 0.1, "the model advances at most this long between two "
-              "poses (teleop: between two FE updates); a longer pause in the input is "
-              "skipped", "s", (1e-4, 10.0), False),
+              "poses; a longer pause in the input is skipped", "s", (1e-4, 10.0), False),
     # teleoperation: the answer at once, and its guard (changeable at run time)
     Parameter("mode", "teleop", "teleop: each pose answered at once from the FE's latest "
               "local model (the FE on its own thread, latest pose wins); exact: each pose "
@@ -254,6 +253,10 @@ PARAMETERS = {p.name: p for p in (
               "scheduling", "-", (0, 99)),
     Parameter("max_stiffness_n_m", 2000.0, "teleop: bound on the local model's stiffness: "
               "the eigenvalues of dF/dx are clipped to [-this, 0]", "N/m", (0.0, 1e6)),
+    Parameter("fe_update_max_s", 0.005, "teleop: model time one FE update covers at most; an "
+              "FE slower than real time moves the blade to the newest pose in this time (the "
+              "model is rate-independent) and stays about one update behind the hand", "s",
+              (1e-4, 1.0)),
     # threading and rates
     Parameter("queue_capacity", 100, "exact: poses waiting for the solver before new ones "
               "are rejected (queue_full)", "-", (1, 100000)),

@@ -374,7 +374,7 @@ class CuttingCore:
         split = placement.split()
         self.cpu_split = split
         worker = FEWorker(self.session, self._model_lock,
-                          SecantStiffness(self.p["max_stiffness_n_m"]), self.p["max_time_gap_s"],
+                          SecantStiffness(self.p["max_stiffness_n_m"]), self.p["fe_update_max_s"],
                           solver_threads=self.p["solver_threads"] or 1,
                           cpus=split[0] if split else None,
                           after_update=self._after_update, on_fault=self._on_fe_fault)
@@ -638,7 +638,9 @@ class CuttingCore:
                     setattr(self.gate, gate_keys[prm.name],
                             float(interface.PARAMETERS[prm.name].to_si(prm.value)))
                     self.p[prm.name] = prm.value
-                    if prm.name == "max_time_gap_s" and self.teleop is not None:
+                elif prm.name == "fe_update_max_s":
+                    self.p[prm.name] = prm.value
+                    if self.teleop is not None:
                         self.teleop.worker.max_update_s = float(prm.value)
                 elif prm.name in guard_keys:
                     self.p[prm.name] = prm.value

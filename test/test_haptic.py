@@ -61,6 +61,10 @@ def test_secant_recovers_a_linear_stiffness_and_holds_unmoved_directions():
         k = est.update(x, f0 + k_true @ x)
     assert k[2, 2] == pytest.approx(-400.0, rel=0.01)
     assert abs(k[0, 0]) < 1.0 and abs(k[1, 1]) < 1.0
+    held = k.copy()                               # the blade held still: K kept
+    for _ in range(20):
+        k = est.update(x + 1e-7, f0)
+    np.testing.assert_array_equal(k, held)
     assert np.all(SecantStiffness(300.0).update(np.zeros(3), f0) == 0.0)   # one pair: none
     softening = SecantStiffness(300.0)        # force falls as the blade goes down: held flat
     softening.update(np.zeros(3), f0)

@@ -152,8 +152,12 @@ def inserted(h):
     """A 1 s insertion at 1 kHz (0.3 mm into the tissue): stamps, wrenches received, answers,
     the FE's stepped poses and its final node positions."""
     h.fresh()
+    # a loaded machine may hold the stream back longer than the 0.05 s stale timeout: that
+    # fade is tested on its own below, not here
+    h.node.set_parameters([Parameter("stale_timeout_s", value=1.0)])
     st = h.stream(1000)
     got = h.received(st)
+    h.node.set_parameters([Parameter("stale_timeout_s", value=0.05)])
     h.idle()
     with h.node._model_lock:
         history = list(h.node.teleop.worker.history)
@@ -230,12 +234,14 @@ def test_stale_input_fades_to_zero_then_recovers(h):
     h.idle()
     st = h.stream(100, z0=z_in, v=0.0)                # held: the output reaches the model's
     h.received(st)
+    with h.lock:   # what arrives from now on is the fade (a fade after the first stream's
+        n_before = len(h.wrenches)   # idle came before, whatever its wall-clock stamp)
     assert h.node.teleop.guard.last[2] > 1e-4
     wait_for(lambda: h.node.teleop.guard.state == "FAULT", "stale input")
     wait_for(lambda: np.all(h.node.teleop.guard.last == 0.0), "the fade to zero")
     time.sleep(0.05)
     with h.lock:
-        after = [w for w in h.wrenches if stamp_of(w) > st[-1] + DT_NS]
+        after = [w for w in h.wrenches[n_before:] if stamp_of(w) not in set(st)]
     fz = [f_of(w)[2] for w in after]
     assert len(fz) >= 3 and fz[-1] == 0.0 and abs(fz[0]) > 1e-4
     assert np.all(np.diff(np.abs(fz)) <= 1e-12)         # monotone to zero

@@ -112,7 +112,7 @@ def in_process(session, cfg, seconds, progress, time_scale=1.0):
     split = placement.split()
     lock = threading.Lock()
     worker = FEWorker(session, lock, SecantStiffness(d["max_stiffness_n_m"]),
-                      d["max_time_gap_s"], solver_threads=1,
+                      d["fe_update_max_s"], solver_threads=1,
                       cpus=split[0] if split else None, keep_history=True)
     guard = OutputGuard(d["max_force_n"], d["max_force_step_n"], d["stale_timeout_s"],
                         d["output_ramp_s"])

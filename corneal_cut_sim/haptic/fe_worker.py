@@ -3,9 +3,14 @@
 :meth:`FEWorker.submit` hands over an accepted pose; the worker, when it finishes an update,
 takes the newest one (those in between are superseded, counted, never stepped). A first pose
 (after a reset) is never superseded: it places the blade. Model time: each update advances by
-the stamp gap to the last stepped pose, at most ``max_update_s`` (an FE slower than real time
-then stays one update behind the hand instead of falling ever further behind; the blade moves
-to the newest pose over that interval). ``advance_to_pose`` releases the GIL inside numba, so
+the stamp gap to the last stepped pose, at most ``max_update_s`` (the node's
+``fe_update_max_s``, 5 ms). An FE slower than real time then moves the blade to the newest
+pose in less model time than the hand took, so it stays about one short update behind the hand
+instead of falling ever further behind; the model is rate-independent (the cut law and the
+puncture are; the force moves 0.5 % between 1 and 2 mm/s), so the faster blade changes little.
+A short cap keeps the updates frequent and the lag small: on the whole eye at RTF 0.4-0.5,
+the 1 kHz stream's RMS error against the exact replay was 0.005-0.019 N with 3-5 ms, 0.08 N
+with 0.1 s. ``advance_to_pose`` releases the GIL inside numba, so
 the answering thread runs meanwhile. The session is touched only under ``lock``.
 """
 import threading

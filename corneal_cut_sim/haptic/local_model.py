@@ -59,23 +59,32 @@ class SecantStiffness:
     """K (3, 3) N/m from the last ``window`` (position (3,) m, force (3,) N) pairs: minimises
     sum |dF_i - K dx_i|^2 + lambda |K|^2 over the differences to the newest pair, lambda =
     ``motion_floor_m``^2 (directions moved less than that get K -> 0), then
-    :func:`bounded_stiffness`."""
+    :func:`bounded_stiffness`. A pair closer than ``motion_floor_m`` to the newest one kept
+    adds nothing (the blade held still says nothing of the stiffness): K stays as it was, so a
+    pause of the hand does not forget the tissue's stiffness."""
 
     def __init__(self, max_stiffness_n_m, window=SECANT_WINDOW, motion_floor_m=MOTION_FLOOR_M):
         self.max_stiffness_n_m = float(max_stiffness_n_m)
-        self.ridge = float(motion_floor_m) ** 2
+        self.motion_floor_m = float(motion_floor_m)
+        self.ridge = self.motion_floor_m ** 2
         self._pairs = collections.deque(maxlen=int(window))
+        self._k = np.zeros((3, 3))
 
     def reset(self):
         self._pairs.clear()
+        self._k = np.zeros((3, 3))
 
     def update(self, x, f):
         """Add a pair; returns the new K (3, 3)."""
-        self._pairs.append((np.asarray(x, float).copy(), np.asarray(f, float).copy()))
+        x = np.asarray(x, float)
+        if self._pairs and np.linalg.norm(x - self._pairs[-1][0]) < self.motion_floor_m:
+            return self._k.copy()
+        self._pairs.append((x.copy(), np.asarray(f, float).copy()))
         if len(self._pairs) < 2:
-            return np.zeros((3, 3))
+            return self._k.copy()
         xs = np.array([p[0] for p in self._pairs])
         fs = np.array([p[1] for p in self._pairs])
         dx, df = xs[:-1] - xs[-1], fs[:-1] - fs[-1]          # (n, 3)
         kt = np.linalg.solve(dx.T @ dx + self.ridge * np.eye(3), dx.T @ df)  # K^T
-        return bounded_stiffness(kt.T, self.max_stiffness_n_m)
+        self._k = bounded_stiffness(kt.T, self.max_stiffness_n_m)
+        return self._k.copy()
