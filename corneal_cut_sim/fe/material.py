@@ -77,6 +77,11 @@ class CorneaMaterial:
     iop_reference_pa (Pa), k_G = iop_exponent_toughness, k_A = iop_exponent_strength (-).
     An exponent of 0 leaves its strength as it is (the defaults: no law);
     corneal_cut_sim.scenario.iop_law applies it, once, where the session builds its model.
+
+    The cutting-speed law (a candidate of the discrepancy workflow): at a blade speed v the
+    scenario cuts with G_c (v / v0)^m, m = toughness_rate_exponent (-), v0 =
+    toughness_reference_speed_m_s (m/s, > 0); m = 0 (the default) is rate-independent.
+    corneal_cut_sim.scenario.rate_law applies it where the session builds its model.
     """
 
     a_pa: float = 0.22e6
@@ -96,6 +101,8 @@ class CorneaMaterial:
     iop_exponent_strength: float = 0.0
     visco_g: float = 0.0
     visco_tau_s: float = 0.0
+    toughness_rate_exponent: float = 0.0
+    toughness_reference_speed_m_s: float = 2.0e-3
 
     def __post_init__(self):
         for name in ("a_pa", "b", "density_kg_m3", "failure_stress_pa"):
@@ -130,6 +137,13 @@ class CorneaMaterial:
                 and not self.iop_reference_pa > 0:
             raise FEInputError("material constant iop_reference_pa must be > 0 (Pa) when an IOP "
                                f"exponent is set, got {self.iop_reference_pa!r}")
+        m, v0 = self.toughness_rate_exponent, self.toughness_reference_speed_m_s
+        if not (isinstance(m, (int, float)) and math.isfinite(m)):
+            raise FEInputError(f"material constant toughness_rate_exponent must be a finite "
+                               f"number, got {m!r}")
+        if not (isinstance(v0, (int, float)) and math.isfinite(v0) and v0 > 0):
+            raise FEInputError("material constant toughness_reference_speed_m_s must be > 0 "
+                               f"(m/s), got {v0!r}")
         if not (isinstance(self.poisson, (int, float)) and -1.0 < self.poisson < 0.5):
             raise FEInputError(f"material poisson must lie in (-1, 0.5), got {self.poisson!r}")
         if self.equivalent_strain not in KAPPA:

@@ -20,6 +20,7 @@ from corneal_cut_sim.fe.errors import FEInputError
 from corneal_cut_sim.fe.material import CorneaMaterial
 from corneal_cut_sim.scenario.eye_mesh import EyeGeometry
 from corneal_cut_sim.scenario.keratome import Keratome
+from corneal_cut_sim.scenario.sensor import sensed
 from corneal_cut_sim.scenario.session import CuttingSession
 from corneal_cut_sim.scenario.trace import Sample, Trace
 from corneal_cut_sim.units import PA_PER_MMHG, mmhg_to_pa, pa_to_mmhg
@@ -53,6 +54,7 @@ class InsertionConfig:
     mass_scale_factor: float = 2e5
     damping_1_s: float = 300.0
     friction: float = 0.0
+    load_cell_tau_s: float = 0.0
 
     def check(self):
         if not (math.isfinite(self.velocity_m_s) and self.velocity_m_s > 0):
@@ -65,6 +67,8 @@ class InsertionConfig:
         for name in ("travel_m", "sample_rate_hz", "mass_scale_factor"):
             if not getattr(self, name) > 0:
                 raise FEInputError(f"{name} must be positive, got {getattr(self, name)!r}")
+        if not (math.isfinite(self.load_cell_tau_s) and self.load_cell_tau_s >= 0):
+            raise FEInputError(f"load_cell_tau_s must be >= 0 s, got {self.load_cell_tau_s!r}")
         if not (0.0 < self.angle_deg <= 90.0):
             raise FEInputError(f"angle_deg must lie in (0, 90], got {self.angle_deg!r}")
 
@@ -138,7 +142,9 @@ class Insertion:
         """Approach, insert and hold, from the pressurised state. Returns the
         :class:`~corneal_cut_sim.scenario.trace.Trace`. on_sample(sample, session) is called
         after every sample (rerun logging). Sets breach_time_s: the first sample (s) at which the
-        posterior layer had been punctured (Eq. 4), NaN if it never was."""
+        posterior layer had been punctured (Eq. 4), NaN if it never was. The wrench columns
+        are the load cell's (scenario.sensor, cfg.load_cell_tau_s; on_sample sees the
+        tissue's)."""
         s = self.session
         s.reset()
         s.place_blade(self.tip0, self.rotation)
@@ -156,4 +162,4 @@ class Insertion:
                 on_sample(samples[-1], s)
             if progress:
                 progress()
-        return Trace.from_samples(samples)
+        return sensed(Trace.from_samples(samples), self.cfg.load_cell_tau_s)

@@ -16,6 +16,7 @@ from corneal_cut_sim.fe.model import Loads, RigidBody, build_model
 from corneal_cut_sim.fe.solver import ExplicitSolver
 from corneal_cut_sim.scenario.eye_mesh import eye_mesh
 from corneal_cut_sim.scenario.iop_law import material_at_iop
+from corneal_cut_sim.scenario.rate_law import material_at_speed
 
 #: where the blade waits before the first pose: this far above the apex (m), tip down
 PARK_HEIGHT_M = 5e-3
@@ -67,8 +68,10 @@ class CuttingSession:
                       bodies=[RigidBody(list(zip(pts, nrm)), (0.0, 0.0, 0.0), self.tip,
                                         cutting_planes=self.keratome.cutting_planes)],
                       load_amplitude=(np.array([0.0, 1e-3]), np.array([0.0, 1.0])))
-        # the one place the fitted IOP law acts: the model gets the strengths at this IOP
-        self.model = build_model(self.mesh, material_at_iop(cfg.material, cfg.iop_pa), loads,
+        # the one place the fitted IOP law and the cutting-speed law act: the model gets the
+        # strengths at this IOP and (constant) blade speed
+        material = material_at_speed(material_at_iop(cfg.material, cfg.iop_pa), cfg.velocity_m_s)
+        self.model = build_model(self.mesh, material, loads,
                                  mass_scale_factor=cfg.mass_scale_factor)
         self.solver = ExplicitSolver(self.model, damping=cfg.damping_1_s)
         self.solver.solve_static(1e-3, tol=1e-4)
