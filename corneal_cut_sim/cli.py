@@ -47,6 +47,12 @@ def cmd_bench(args):
         r = haptic_bench.run(seconds=args.haptic_s, dds_seconds=args.haptic_s, png=args.png)
         print(json.dumps({"haptic": r}, indent=2) if args.json else haptic_bench.format_report(r))
         return 0
+    if args.discrepancy:  # the workflow's confusion matrix over seeded twin trials
+        from corneal_cut_sim.discrepancy import bench as dbench
+        r = dbench.run(_scenario_config(args), trials=args.trials, log=progress.write)
+        print(json.dumps({"discrepancy": r}, indent=2, default=str) if args.json
+              else dbench.format_report(r))
+        return 0
     if args.node:  # the node over DDS instead of the element table
         r = bench.node_replay(args.bag, rate=args.rate, fast=args.fast,
                               in_process=args.in_process)
@@ -241,6 +247,26 @@ def cmd_calibrate(args):
     return 0
 
 
+def cmd_discrepancy(args):
+    from corneal_cut_sim import outputs, progress
+    from corneal_cut_sim.discrepancy.inputs import check_runs, parse_run_spec, read_run
+    from corneal_cut_sim.discrepancy.workflow import run_to_folder
+    cfg = _scenario_config(args)
+    runs = []
+    for spec in args.run:
+        path, v, p = parse_run_spec(spec)
+        runs.append(read_run(path, v, p, approach_m=cfg.approach_m))
+    check_runs(runs)
+    outputs.claim_folder(args.out, "--out")
+    with outputs.writing(args.out):
+        rep = run_to_folder(runs, cfg, args.out, log=progress.write)
+    print(f"effect: {rep['effect']}; rms {rep['rms_before_n']['overall']:.4g} N (base refit) "
+          f"-> {rep['rms_after_n']['overall']:.4g} N; {rep['fe_runs']} FE runs in "
+          f"{rep['wall_time_s']:.1f} s; wrote {args.out}/report.md, report.json, "
+          "residuals_before.png, residuals_after.png, model.yaml")
+    return 0
+
+
 class _Parser(argparse.ArgumentParser):
     """An ArgumentParser whose usage errors are InputErrors: one line, exit 2, as every other
     bad input."""
@@ -300,6 +326,13 @@ def build_parser():
     b.add_argument("--scenario", action="store_true",
                    help="instead: real-time factor of the simulate insertion (half and whole eye)")
     mesh_option(b, "mesh preset for --scenario")
+    b.add_argument("--discrepancy", action="store_true",
+                   help="instead: the discrepancy workflow's confusion matrix and parameter "
+                        "recovery over seeded twin trials (hidden lag, speed law, friction, "
+                        "none; --mesh)")
+    b.add_argument("--trials", type=int, default=20,
+                   help="for --discrepancy: seeded trials per hidden effect")
+    b.add_argument("--config", default=None, help="for --discrepancy: " + SCENARIO_CONFIG_HELP)
     b.add_argument("--node", action="store_true",
                    help="instead: replay the 2 mm/s fixture through the node over DDS at real "
                         "time; pose->wrench latency and real-time factor")
@@ -374,6 +407,22 @@ def build_parser():
                     help="model evaluations per stage (G_c, A; 2 runs each)")
     add_rerun_args(ca, per_run=True)
     ca.set_defaults(func=cmd_calibrate)
+    di = sub.add_parser("discrepancy",
+                        help="name the effect missing from the model on measured insertions",
+                        description="Refits the base parameters (G_c, A, a force offset per "
+                        "run) to measured insertions, screens a catalog of candidate effects "
+                        "(load_cell_lag, toughness_rate, friction, iop_sensitivity) against the "
+                        "residual, refits with the best and accepts it only on dBIC > 10 and a "
+                        "held-out improvement. Writes report.md, report.json, residual PNGs "
+                        "and model.yaml (a --config for simulate) into a new or empty folder.")
+    di.add_argument("--run", action="append", required=True, metavar="FILE:V_MM_S:IOP_MMHG",
+                    help="a measured run: a CSV (time_s, insertion_m, axial_force_n) or a bag "
+                         "(/keratome/measured_cp, /keratome/measured_cf), its speed (mm/s) and "
+                         "IOP (mmHg); repeat per run")
+    mesh_option(di)
+    di.add_argument("--config", default=None, help=SCENARIO_CONFIG_HELP)
+    di.add_argument("--out", required=True, help="output folder (new or empty)")
+    di.set_defaults(func=cmd_discrepancy)
     n = sub.add_parser("node", help="run the rclpy cutting node (same as the cutting_node script)",
                        description="The rclpy cutting node: keratome poses in, tissue wrenches, "
                        "markers and diagnostics out (see msg_docs/). Runs until Ctrl-C.")

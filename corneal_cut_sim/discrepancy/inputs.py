@@ -1,0 +1,174 @@
+"""Measured runs at the edge: a CSV or a rosbag2 bag per run, with its condition, in SI.
+
+A run is given as ``FILE:VELOCITY_MM_S:IOP_MMHG`` (mm/s and mmHg converted here, by
+corneal_cut_sim.units). A CSV needs at least the columns time_s, insertion_m, axial_force_n
+(the trace CSV that ``simulate`` writes is one); a bag needs the pose on /keratome/measured_cp
+(PoseStamped) and the load cell on /keratome/measured_cf (WrenchStamped): the insertion is the
+pose's travel along its direction of motion less the model's approach (the bag starts where
+the model's blade starts), the axial force -F . that direction, up to a retract.
+"""
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from corneal_cut_sim.discrepancy.errors import DiscrepancyInputError
+from corneal_cut_sim.units import mm_s_to_m_s, mmhg_to_pa
+
+REQUIRED_COLUMNS = ("time_s", "insertion_m", "axial_force_n")
+FORCE_TOPIC, FORCE_TYPE = "/keratome/measured_cf", "geometry_msgs/msg/WrenchStamped"
+#: the conditions the model is fitted for: blade speed (m/s) and IOP (Pa)
+SPEED_RANGE_M_S = (0.5e-3, 4.0e-3)
+IOP_RANGE_PA = (mmhg_to_pa(10.0), mmhg_to_pa(25.0))
+#: sampling intervals of two runs that differ by more than this fraction are different rates
+RATE_TOLERANCE = 0.01
+
+
+@dataclass
+class Run:
+    """One measured insertion: label, source path, velocity_m_s (m/s), iop_pa (Pa), and
+    time_s, insertion_m, force_n (n,) arrays (s, m, N; force the axial force, positive
+    resisting insertion)."""
+
+    label: str
+    source: str
+    velocity_m_s: float
+    iop_pa: float
+    time_s: np.ndarray
+    insertion_m: np.ndarray
+    force_n: np.ndarray
+
+    @property
+    def sample_interval_s(self):
+        """Median sampling interval (s)."""
+        return float(np.median(np.diff(self.time_s)))
+
+
+def parse_run_spec(text):
+    """(path, velocity m/s, IOP Pa) of 'FILE:VELOCITY_MM_S:IOP_MMHG'."""
+    parts = str(text).rsplit(":", 2)
+    if len(parts) != 3 or not parts[0]:
+        raise DiscrepancyInputError(f"--run {text!r}: expected FILE:VELOCITY_MM_S:IOP_MMHG")
+    try:
+        v, p = float(parts[1]), float(parts[2])
+    except ValueError:
+        raise DiscrepancyInputError(f"--run {text!r}: velocity and IOP must be numbers "
+                                    "(mm/s, mmHg)") from None
+    if not (math.isfinite(v) and v > 0 and math.isfinite(p) and p >= 0):
+        raise DiscrepancyInputError(f"--run {text!r}: velocity must be > 0 mm/s and IOP >= 0 "
+                                    "mmHg")
+    return parts[0], mm_s_to_m_s(v), mmhg_to_pa(p)
+
+
+def _read_table(path):
+    """{column: (n,) float} of a CSV with a header row; errors name the file."""
+    try:
+        with open(path) as fh:
+            header = [h.strip() for h in fh.readline().strip().split(",")]
+            body = [line for line in fh.read().splitlines() if line.strip()]
+    except OSError as exc:
+        raise DiscrepancyInputError(f"run {path}: cannot read it: {exc}") from exc
+    missing = [c for c in REQUIRED_COLUMNS if c not in header]
+    if missing:
+        raise DiscrepancyInputError(f"run {path}: missing column(s) {missing}; a run CSV needs "
+                                    f"{list(REQUIRED_COLUMNS)}")
+    try:
+        a = np.genfromtxt(body, delimiter=",", ndmin=2, invalid_raise=True)
+    except ValueError as exc:
+        raise DiscrepancyInputError(f"run {path}: {exc}") from exc
+    if a.size == 0 or a.shape[1] != len(header):
+        raise DiscrepancyInputError(f"run {path}: rows must hold {len(header)} values")
+    cols = {h: a[:, k] for k, h in enumerate(header)}
+    bad = np.flatnonzero(~np.all(np.isfinite(np.column_stack([cols[c] for c in
+                                                              REQUIRED_COLUMNS])), axis=1))
+    if bad.size:
+        raise DiscrepancyInputError(f"run {path}: {bad.size} row(s) with NaN or non-numeric "
+                                    f"values (first: data row {bad[0] + 1})")
+    return cols
+
+
+def _read_bag(path, approach_m):
+    """(time s, insertion m, axial force N) of a bag with pose and load-cell topics."""
+    from corneal_cut_sim.bags.contents import read_topic
+    from corneal_cut_sim.bags.reading import read_pose_bag
+    from corneal_cut_sim.bags.writer import typestore
+    got = read_topic(Path(path), FORCE_TOPIC)
+    if FORCE_TOPIC not in got.types or not got.messages:
+        raise DiscrepancyInputError(f"run {path}: the bag has no load cell messages on "
+                                    f"{FORCE_TOPIC}; its topics: {sorted(got.types) or 'none'}")
+    ts = typestore()
+    stamp = lambda h: h.stamp.sec * 1_000_000_000 + h.stamp.nanosec  # noqa: E731
+    f_ns, forces = [], []
+    for k, (msgtype, _ns, data) in enumerate(got.messages):
+        if msgtype != FORCE_TYPE:
+            raise DiscrepancyInputError(f"run {path}: {FORCE_TOPIC} holds {msgtype}, expected "
+                                        f"{FORCE_TYPE}")
+        msg = ts.deserialize_cdr(data, FORCE_TYPE)
+        f = msg.wrench.force
+        f_ns.append(stamp(msg.header))
+        forces.append((f.x, f.y, f.z))
+    poses = read_pose_bag(Path(path), log=lambda _t: None)
+    tips = poses.tip_m
+    moved = tips - tips[0]
+    far = int(np.argmax(np.linalg.norm(moved, axis=1)))
+    if not np.linalg.norm(moved[far]) > 0:
+        raise DiscrepancyInputError(f"run {path}: the pose on the bag never moves")
+    axis = moved[far] / np.linalg.norm(moved[far])
+    f_ns = np.array(f_ns, dtype=np.int64)
+    t0 = min(int(poses.stamp_ns[0]), int(f_ns[0]))
+    t_f = (f_ns - t0) * 1e-9
+    travel = np.interp(t_f, (poses.stamp_ns - t0) * 1e-9, moved @ axis)
+    back = np.flatnonzero(np.diff(travel) < -1e-9)  # the insertion and hold, not a retract
+    end = back[0] + 1 if back.size else len(travel)
+    return t_f[:end], travel[:end] - approach_m, -(np.array(forces) @ axis)[:end]
+
+
+def read_run(path, velocity_m_s, iop_pa, approach_m=0.2e-3, label=None):
+    """The :class:`Run` in `path` (a CSV, or a rosbag2 folder / .mcap / .db3) at this condition
+    (SI). approach_m: the model's approach (m), for a bag's insertion. Raises
+    DiscrepancyInputError naming the file for a missing file, missing columns or topics, NaN
+    rows, fewer than 10 samples or times that do not increase."""
+    p = Path(path)
+    if not p.exists():
+        raise DiscrepancyInputError(f"run {path} does not exist")
+    if p.suffix.lower() == ".csv":
+        cols = _read_table(p)
+        t, x, f = (cols[c] for c in REQUIRED_COLUMNS)
+    else:
+        t, x, f = _read_bag(p, approach_m)
+    if len(t) < 10:
+        raise DiscrepancyInputError(f"run {path}: {len(t)} samples, at least 10 needed")
+    if not np.all(np.diff(t) > 0):
+        raise DiscrepancyInputError(f"run {path}: times must increase sample by sample")
+    return Run(label or p.stem, str(path), float(velocity_m_s), float(iop_pa),
+               np.asarray(t, float), np.asarray(x, float), np.asarray(f, float))
+
+
+def check_runs(runs):
+    """Checks over the runs: one sampling rate and conditions inside the model's range
+    (:data:`SPEED_RANGE_M_S`, :data:`IOP_RANGE_PA`). Raises DiscrepancyInputError."""
+    from corneal_cut_sim.units import m_s_to_mm_s, pa_to_mmhg
+    if not runs:
+        raise DiscrepancyInputError("no runs given: pass --run FILE:VELOCITY_MM_S:IOP_MMHG "
+                                    "(or --paper)")
+    for r in runs:
+        if not SPEED_RANGE_M_S[0] <= r.velocity_m_s <= SPEED_RANGE_M_S[1]:
+            raise DiscrepancyInputError(
+                f"run {r.source}: {m_s_to_mm_s(r.velocity_m_s):g} mm/s is outside the model's "
+                f"range {m_s_to_mm_s(SPEED_RANGE_M_S[0]):g}-{m_s_to_mm_s(SPEED_RANGE_M_S[1]):g} "
+                "mm/s")
+        if not IOP_RANGE_PA[0] - 1e-9 <= r.iop_pa <= IOP_RANGE_PA[1] + 1e-9:
+            raise DiscrepancyInputError(
+                f"run {r.source}: {pa_to_mmhg(r.iop_pa):g} mmHg is outside the model's range "
+                f"{pa_to_mmhg(IOP_RANGE_PA[0]):g}-{pa_to_mmhg(IOP_RANGE_PA[1]):g} mmHg")
+    dts = [r.sample_interval_s for r in runs]
+    if max(dts) > min(dts) * (1.0 + RATE_TOLERANCE):
+        rates = ", ".join(f"{r.source}: {1.0 / dt:.4g} Hz" for r, dt in zip(runs, dts))
+        raise DiscrepancyInputError(f"the runs have different sampling rates ({rates}); "
+                                    "resample them to one rate")
+    labels = [r.label for r in runs]
+    for k, r in enumerate(runs):  # unique labels for the report
+        if labels.count(r.label) > 1:
+            r.label = f"{r.label}_{k}"
+    return runs

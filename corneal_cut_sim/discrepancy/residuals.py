@@ -1,0 +1,101 @@
+"""Simulated predictions on the measured samples, the measurement noise and the phases.
+
+:class:`Simulator` runs each condition through the model (one insertion per distinct
+configuration, cached; the load cell's lag is left out of the FE run and applied by
+:func:`predict`, so sensor parameters need no new run). A prediction is put on a run's
+samples by time, shifted so that both cross insertion 0 (first contact) at the same moment.
+"""
+import dataclasses
+import math
+
+import numpy as np
+
+from corneal_cut_sim.analysis.features import extract_pqrst
+from corneal_cut_sim.scenario.sensor import first_order_lag
+
+PHASES = ("pre-cut", "puncture", "plateau", "exit", "relaxation")
+
+
+class Simulator:
+    """FE runs of a base InsertionConfig at each run's condition, cached by configuration.
+    runs: the number of FE insertions made so far."""
+
+    def __init__(self, base_cfg, progress=None):
+        self.base = dataclasses.replace(base_cfg, load_cell_tau_s=0.0)
+        self.cache = {}
+        self.runs = 0
+        self.progress = progress
+
+    def config(self, velocity_m_s, iop_pa, overrides=None):
+        """The InsertionConfig at this condition with `overrides` ({dotted field: SI})."""
+        from corneal_cut_sim.config import _construct, _layer, _nested
+        from corneal_cut_sim.scenario.insertion import InsertionConfig
+        values = _layer(InsertionConfig, self.base, "base")
+        values.update({"velocity_m_s": velocity_m_s, "iop_pa": iop_pa})
+        if overrides:
+            values.update(_layer(InsertionConfig, _nested(dict(overrides)), "overrides"))
+        values["load_cell_tau_s"] = 0.0
+        return _construct(InsertionConfig, values, {})
+
+    def trace(self, velocity_m_s, iop_pa, overrides=None):
+        """The ideal-sensor Trace of the insertion at this condition (cached: the key is the
+        configuration the FE sees, after the IOP and speed laws)."""
+        from corneal_cut_sim.scenario.insertion import Insertion
+        from corneal_cut_sim.scenario.iop_law import material_at_iop
+        from corneal_cut_sim.scenario.rate_law import material_at_speed
+        cfg = self.config(velocity_m_s, iop_pa, overrides)
+        resolved = dataclasses.replace(cfg, material=material_at_speed(
+            material_at_iop(cfg.material, cfg.iop_pa), cfg.velocity_m_s))
+        key = repr(resolved)
+        if key not in self.cache:
+            self.cache[key] = Insertion(cfg).run()
+            self.runs += 1
+            if self.progress:
+                self.progress(f"FE run {self.runs}: {velocity_m_s * 1e3:g} mm/s, "
+                              f"{dict(overrides or {})}")
+        return self.cache[key]
+
+
+def contact_time(time_s, insertion_m):
+    """Time (s) at which the insertion first reaches 0 (linear between samples)."""
+    x = np.asarray(insertion_m, float)
+    k = np.flatnonzero(x >= 0.0)
+    if k.size == 0:
+        return float("nan")
+    k = int(k[0])
+    if k == 0 or x[k] == x[k - 1]:
+        return float(time_s[k])
+    return float(time_s[k - 1] + (time_s[k] - time_s[k - 1]) * (0 - x[k - 1]) / (x[k] - x[k - 1]))
+
+
+def on_run_samples(run, trace, columns, tau_s=0.0):
+    """Simulated columns (m, k) on the sim trace's samples -> (n, k) on the run's samples:
+    through the load cell lag tau_s (s), then shifted to the run's contact time."""
+    cols = np.asarray(columns, float)
+    if tau_s > 0:
+        cols = first_order_lag(trace.time_s, cols, tau_s)
+    shift = contact_time(trace.time_s, trace.insertion_m) - contact_time(run.time_s,
+                                                                          run.insertion_m)
+    t = run.time_s + shift
+    return np.column_stack([np.interp(t, trace.time_s, c) for c in np.atleast_2d(cols.T)])
+
+
+def noise_sd(force_n):
+    """Sensor noise (N, standard deviation) estimated from the data alone: the robust spread
+    (1.4826 MAD) of the first differences over sqrt(2); the model plays no part."""
+    d = np.diff(np.asarray(force_n, float))
+    return float(1.4826 * np.median(np.abs(d - np.median(d))) / math.sqrt(2.0))
+
+
+def phase_masks(run, trace, move_s):
+    """{phase: (n,) bool} over the run's samples, from the PQRST points of the simulated
+    trace (shifted to the run): pre-cut to P, puncture P-Q, plateau Q-R, exit R to the end
+    of the blade's motion (move_s, s), relaxation the hold after it."""
+    f = extract_pqrst(trace.time_s, trace.insertion_m, trace.axial_force_n)
+    shift = contact_time(trace.time_s, trace.insertion_m) - contact_time(run.time_s,
+                                                                          run.insertion_m)
+    t = run.time_s + shift
+    cuts = [f.peak_time_s, f.q_time_s, f.r_time_s, move_s]
+    cuts = [c if math.isfinite(c) else -math.inf for c in cuts]
+    edges = [-math.inf] + cuts + [math.inf]
+    return {name: (t >= lo) & (t < hi) for name, lo, hi in zip(PHASES, edges[:-1], edges[1:])}

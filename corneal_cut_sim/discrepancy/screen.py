@@ -1,0 +1,399 @@
+"""Refit, screen and accept: the statistics of the workflow.
+
+The FE response is linearised about a centre (one FE run per run's condition there, and one
+more per FE parameter, each moved by its step: finite differences); a law of the toughness is
+its exact change of G_c in each run; the sensor terms (offset per run, load cell lag) are
+applied exactly. A base refit whose FE check misses its linear chi^2 by more than RECENTRE is
+done again about its own values; a candidate's refit that moved the FE response by more than
+CHORD_STEPS steps takes one chord step (its own FE runs as the centre, the derivatives kept).
+Every fit is a least-squares fit of the measured forces weighted by the noise estimated from
+the data (residuals.noise_sd); every verdict is checked on FE runs at the fitted values.
+
+Screen: the residual of the base refit against each candidate's signature (its prediction's
+derivative), with the directions of the base parameters projected out: the score
+z = g.r / |g| (r, g in noise units) is N(0, 1) without the effect. A candidate whose projected
+signature is under 5 % of its own, or under one noise unit for one step, is not identifiable on
+the data; two whose projected signatures have |cos| > 0.9 are indistinguishable.
+Accept the best-scoring candidate only if its refit gives dBIC > 10 (on FE runs at the fitted
+values), the held-out check improves (each condition predicted from a fit on the others, with
+the candidate's parameter at its joint value against 0), it explains at least half of the
+structured excess of the residual (chi^2 / N - 1) and leaves a white residual (whiteness
+below Z_WHITE). Otherwise: 'none' if the base refit's residual is noise (chi^2 / N <= 1.5 and
+white), else 'unexplained'.
+"""
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from corneal_cut_sim.discrepancy.catalog import (BASE, CATALOG, NONE, UNEXPLAINED,
+                                                 config_value, overrides_for,
+                                                 toughness_factor)
+from corneal_cut_sim.discrepancy.residuals import noise_sd, on_run_samples
+
+DBIC_MIN = 10.0
+STRUCTURED_CHI2 = 1.5
+COLLINEAR_COS = 0.9
+MIN_EXPLAINED = 0.5
+#: a residual is white noise while its pooled lag-1 autocorrelation, times sqrt(N), stays below
+Z_WHITE = 4.0
+#: re-linearise at the base fit if its FE check misses the linear chi^2 by this much (relative)
+RECENTRE = 0.2
+#: a refit whose FE response moved more than this many finite-difference steps takes one chord
+#: step about itself
+CHORD_STEPS = 1.0
+
+
+def _catalog_start(cfg, p):
+    """The catalog value of parameter p in cfg (an additive one starts at 0)."""
+    return 0.0 if p.additive else config_value(cfg, p.key)
+
+
+@dataclass
+class Linearisation:
+    """FE runs about a centre {Param: catalog value}: per run the force at the centre (m,), the
+    change per step of each FE parameter (m, k), the traces at the centre, each run's own
+    centre (its G_c with the toughness laws applied) and the steps {Param: catalog units}."""
+
+    centre: dict
+    fe_params: list
+    traces: list
+    base_force: list
+    d_force: list
+    run_centre: list
+    steps: dict
+
+    @classmethod
+    def build(cls, sim, cfg, runs, centre, fe_params):
+        traces, base_force, d_force = [], [], []
+        steps = {p: step_of(p, centre) for p in fe_params}
+        for r in runs:
+            tr0 = sim.trace(r.velocity_m_s, r.iop_pa, overrides_for(cfg, centre))
+            cols = []
+            for p in fe_params:
+                moved = dict(centre)
+                moved[p] = centre[p] + steps[p]
+                tr = sim.trace(r.velocity_m_s, r.iop_pa, overrides_for(cfg, moved))
+                cols.append(tr.axial_force_n - tr0.axial_force_n)
+            traces.append(tr0)
+            base_force.append(tr0.axial_force_n)
+            d_force.append(np.column_stack(cols) if cols else np.zeros((len(tr0), 0)))
+        return cls(dict(centre), list(fe_params), traces, base_force, d_force,
+                   [dict(centre) for _ in runs], steps)
+
+
+def step_of(p, centre):
+    """Finite-difference step of p at the centre (catalog units)."""
+    return p.step * (abs(centre[p]) if p.relative else 1.0)
+
+
+@dataclass
+class Fit:
+    """A fit: values and stderr {Param: catalog units}, offsets (N) and their stderr per run,
+    chi2 (linear model), residuals per run (N, linear model)."""
+
+    free: list
+    values: dict
+    stderr: dict
+    offsets: list
+    offset_stderr: list
+    chi2: float
+    residuals: list
+    n: int = 0
+    checked: dict = field(default_factory=dict)
+
+
+class Problem:
+    """The runs, their noise, the simulator and the linearised model."""
+
+    def __init__(self, runs, sim, cfg, candidates=CATALOG, log=None):
+        self.runs, self.sim, self.cfg = runs, sim, cfg
+        self.log = log or (lambda _t: None)
+        self.sigma = [max(noise_sd(r.force_n), 1e-6) for r in runs]
+        self.candidates = list(candidates)
+        self.lag = next((c.param for c in self.candidates if c.param.kind == "lag"), None)
+        self.n = int(sum(len(r.force_n) for r in runs))
+        fe = list(BASE) + [c.param for c in self.candidates if c.param.kind == "fe"]
+        centre = {p: _catalog_start(cfg, p) for p in fe}
+        self.tau0 = float(cfg.load_cell_tau_s)
+        #: every parameter's starting catalog value (the config's model)
+        self.start = dict(centre)
+        self.start.update({c.param: (self.tau0 if c.param.kind == "lag"
+                                     else _catalog_start(cfg, c.param))
+                           for c in self.candidates})
+        self.gc = BASE[0]
+        self.laws = [c.param for c in self.candidates if c.param.kind == "toughness"]
+        self.lin = Linearisation.build(sim, cfg, runs, centre, fe)
+
+    # -- the linear model --------------------------------------------------------------------
+    def predict(self, k, values, offset):
+        """Force (n,) N predicted for run k at {Param: catalog value} (missing: the centre's)
+        plus the offset (N)."""
+        lin = self.lin
+        eff = dict(values)
+        eff[self.gc] = values.get(self.gc, lin.centre[self.gc]) * self._law_factor(k, values)
+        rc = lin.run_centre[k]
+        dx = np.array([(eff.get(p, lin.centre[p]) - rc[p]) / lin.steps[p]
+                       for p in lin.fe_params])
+        u = lin.base_force[k] + lin.d_force[k] @ dx
+        tau = values.get(self.lag, self.tau0) if self.lag is not None else self.tau0
+        return on_run_samples(self.runs[k], lin.traces[k], u[:, None], max(tau, 0.0))[:, 0] \
+            + offset
+
+    def _law_factor(self, k, values):
+        """G_c factor (-) of the toughness laws at `values` (missing: the centre's) in run k."""
+        run, f = self.runs[k], 1.0
+        for p in self.laws:
+            v = values.get(p, self.lin.centre.get(p, self.start[p]))
+            f *= toughness_factor(self.cfg, p, v, run.velocity_m_s, run.iop_pa)
+        return f
+
+    def fit(self, free, fixed=None, run_ids=None):
+        """Least-squares fit of params `free` (with `fixed` {Param: value}) and one offset per
+        run in run_ids (default all). Returns a :class:`Fit`."""
+        fixed = dict(fixed or {})
+        run_ids = list(range(len(self.runs))) if run_ids is None else list(run_ids)
+        centre = dict(self.start)
+        centre.update(self.lin.centre)
+        scale = [step_of(p, centre) if p in self.lin.centre else p.step for p in free]
+        x0 = np.zeros(len(free) + len(run_ids))
+        lo = np.full(x0.size, -np.inf)
+        for i, p in enumerate(free):
+            lo[i] = (p.lower - centre[p]) / scale[i]
+        for j, k in enumerate(run_ids):  # offsets start at the mean gap
+            x0[len(free) + j] = float(np.mean(self.runs[k].force_n
+                                              - self.predict(k, fixed, 0.0)))
+        x0 = np.maximum(x0, lo + 1e-12)
+
+        def values_of(x):
+            v = dict(fixed)
+            v.update({p: centre[p] + x[i] * scale[i] for i, p in enumerate(free)})
+            return v
+
+        def resid(x):
+            v = values_of(x)
+            return np.concatenate([(self.runs[k].force_n
+                                    - self.predict(k, v, x[len(free) + j])) / self.sigma[k]
+                                   for j, k in enumerate(run_ids)])
+
+        sol = least_squares(resid, x0, bounds=(lo, np.inf), x_scale=np.r_[np.ones(len(free)),
+                                                                          np.full(len(run_ids),
+                                                                                  0.01)])
+        n = sol.fun.size
+        chi2 = float(sol.fun @ sol.fun)
+        try:
+            cov = np.linalg.pinv(sol.jac.T @ sol.jac) * max(1.0, chi2 / max(n - x0.size, 1))
+            sd = np.sqrt(np.clip(np.diag(cov), 0, None))
+        except np.linalg.LinAlgError:
+            sd = np.full(x0.size, np.nan)
+        v = values_of(sol.x)
+        res, start = [], 0
+        for k in run_ids:
+            m = len(self.runs[k].force_n)
+            res.append(sol.fun[start:start + m] * self.sigma[k])
+            start += m
+        return Fit(list(free), v, {p: float(sd[i] * scale[i]) for i, p in enumerate(free)},
+                   [float(o) for o in sol.x[len(free):]],
+                   [float(s) for s in sd[len(free):]], chi2, res, n)
+
+    # -- FE check of a fit -------------------------------------------------------------------
+    def checked(self, fit):
+        """Residuals per run (N) of FE runs at the fit's values (sensor terms applied):
+        {'residuals': [(n,)], 'chi2': float, 'predictions': [(n,)]}."""
+        fe = {p: v for p, v in fit.values.items() if p.kind in ("fe", "toughness")}
+        tau = fit.values.get(self.lag, self.tau0) if self.lag is not None else self.tau0
+        res, preds, traces, chi2 = [], [], [], 0.0
+        for k, r in enumerate(self.runs):
+            tr = self.sim.trace(r.velocity_m_s, r.iop_pa, overrides_for(self.cfg, fe))
+            traces.append(tr)
+            pred = on_run_samples(r, tr, tr.axial_force_n[:, None], max(tau, 0.0))[:, 0] \
+                + fit.offsets[k]
+            res.append(r.force_n - pred)
+            preds.append(pred)
+            chi2 += float(np.sum((res[-1] / self.sigma[k]) ** 2))
+        fit.checked = {"residuals": res, "chi2": chi2, "predictions": preds, "traces": traces}
+        return fit.checked
+
+    def chord(self, fit):
+        """Move the linearisation's centre to a checked fit (its FE runs become the centre's
+        forces), keeping the finite-difference columns: one chord (simplified Newton) step
+        without new FE runs for the derivatives."""
+        lin = self.lin
+        lin.centre.update({p: v for p, v in fit.values.items()
+                           if p in lin.centre or p in self.laws})
+        for k, tr in enumerate(fit.checked["traces"]):
+            rc = dict(lin.centre)
+            rc[self.gc] = lin.centre[self.gc] * self._law_factor(k, lin.centre)
+            lin.run_centre[k] = rc
+            lin.base_force[k] = tr.axial_force_n
+            lin.traces[k] = tr
+
+    def moved(self, fit):
+        """Largest move (in steps) of the FE response from the centre over the runs."""
+        out = 0.0
+        for k in range(len(self.runs)):
+            eff = dict(fit.values)
+            eff[self.gc] = fit.values.get(self.gc, self.lin.centre[self.gc]) \
+                * self._law_factor(k, fit.values)
+            rc = self.lin.run_centre[k]
+            out = max([out] + [abs(eff.get(p, rc[p]) - rc[p]) / self.lin.steps[p]
+                               for p in self.lin.fe_params])
+        return out
+
+    def recentre(self, values):
+        """Linearise again about the FE values of a fit."""
+        centre = dict(self.lin.centre)
+        centre.update({p: v for p, v in values.items() if p in centre})
+        self.lin = Linearisation.build(self.sim, self.cfg, self.runs, centre,
+                                       self.lin.fe_params)
+
+    # -- screening -----------------------------------------------------------------------------
+    def signatures(self, fit):
+        """({name: (N,) projected signature}, {name: (N,) raw signature}) of each candidate at
+        the base fit, in noise units per step; base directions (G_c, A, offsets) projected
+        out."""
+        def column(values, offsets):
+            return np.concatenate([self.predict(k, values, offsets[k]) / self.sigma[k]
+                                   for k in range(len(self.runs))])
+
+        ref = column(fit.values, fit.offsets)
+        centre = dict(self.start)
+        centre.update(self.lin.centre)
+        cols = []
+        for p in BASE:
+            v = dict(fit.values)
+            v[p] = v[p] + step_of(p, centre)
+            cols.append(column(v, fit.offsets) - ref)
+        for k in range(len(self.runs)):
+            e = np.zeros(len(self.runs))
+            e[k] = 0.01
+            cols.append(column(fit.values, np.array(fit.offsets) + e) - ref)
+        B = np.column_stack(cols)
+        raw, proj = {}, {}
+        for c in self.candidates:
+            v = dict(fit.values)
+            v[c.param] = v.get(c.param, centre[c.param]) + c.param.step
+            g = column(v, fit.offsets) - ref
+            coef, *_ = np.linalg.lstsq(B, g, rcond=None)
+            raw[c.name], proj[c.name] = g, g - B @ coef
+        return proj, raw
+
+
+def screen(problem, base_fit):
+    """Scores of the candidates against the base fit's residual: [{name, score, identifiable,
+    projected_norm}], best first, and the indistinguishable groups [[names]]."""
+    proj, raw = problem.signatures(base_fit)
+    r = np.concatenate([res / problem.sigma[k] for k, res in enumerate(base_fit.residuals)])
+    rows = []
+    for c in problem.candidates:
+        g, g0 = proj[c.name], raw[c.name]
+        ng, n0 = float(np.linalg.norm(g)), float(np.linalg.norm(g0))
+        ident = ng > 1.0 and n0 > 0 and ng / n0 > 0.05
+        rows.append({"name": c.name, "score": float(g @ r / ng) if ng > 0 else 0.0,
+                     "identifiable": bool(ident), "projected_norm": ng})
+    rows.sort(key=lambda d: (not d["identifiable"], -abs(d["score"])))
+    groups, ident = [], [d["name"] for d in rows if d["identifiable"]]
+    for i, a in enumerate(ident):
+        for b in ident[i + 1:]:
+            cos = abs(proj[a] @ proj[b]) / (np.linalg.norm(proj[a]) * np.linalg.norm(proj[b]))
+            if cos > COLLINEAR_COS:
+                for grp in groups:
+                    if a in grp or b in grp:
+                        grp.update({a, b})
+                        break
+                else:
+                    groups.append({a, b})
+    return rows, [sorted(g) for g in groups]
+
+
+def held_out(problem, param, value):
+    """Held-out check of a candidate at its joint value: each condition (or each run, with one
+    condition) predicted by a base fit on the others (its own offset fitted alone), with the
+    candidate's parameter at `value` and at its start. Returns {'folds': [{held_out, rms_base_n,
+    rms_candidate_n}], 'improves': bool}, or None with fewer than two folds."""
+    runs = problem.runs
+    conds = sorted({(r.velocity_m_s, r.iop_pa) for r in runs})
+    if len(conds) >= 2:
+        folds = [[k for k, r in enumerate(runs) if (r.velocity_m_s, r.iop_pa) == c]
+                 for c in conds]
+    elif len(runs) >= 2:
+        folds = [[k] for k in range(len(runs))]
+    else:
+        return None
+    start = problem.start[param]
+    out, tot_b, tot_c = [], 0.0, 0.0
+    for fold in folds:
+        train = [k for k in range(len(runs)) if k not in fold]
+        rms = []
+        for v in (start, value):
+            f = problem.fit(list(BASE), fixed={param: v}, run_ids=train)
+            fixed = dict(f.values)
+            g = problem.fit([], fixed=fixed, run_ids=fold)
+            rms.append(math.sqrt(g.chi2 / max(g.n, 1)))
+        tot_b += rms[0] ** 2
+        tot_c += rms[1] ** 2
+        out.append({"held_out": [runs[k].label for k in fold], "rms_base_sigma": rms[0],
+                    "rms_candidate_sigma": rms[1]})
+    return {"folds": out, "improves": bool(tot_c < tot_b)}
+
+
+def whiteness(problem, residuals):
+    """sqrt(N) x the pooled lag-1 autocorrelation of the residuals (in noise units): about
+    N(0, 1) for white noise, large for a structured residual."""
+    num = den = 0.0
+    n = 0
+    for k, res in enumerate(residuals):
+        r = np.asarray(res) / problem.sigma[k]
+        num += float(r[1:] @ r[:-1])
+        den += float(r @ r)
+        n += r.size
+    return float(num / den * math.sqrt(n)) if den > 0 else 0.0
+
+
+def decide(problem):
+    """The whole analysis: base refit, screen, refit with the best, accept. Returns a dict for
+    the report."""
+    log = problem.log
+    base = problem.fit(list(BASE))
+    chk = problem.checked(base)
+    if chk["chi2"] > (1 + RECENTRE) * base.chi2 + 0.05 * base.n:
+        log(f"base refit: FE chi2 {chk['chi2']:.4g} against linear {base.chi2:.4g}; "
+            "linearising again at the refit")
+        problem.recentre(base.values)
+        base = problem.fit(list(BASE))
+        chk = problem.checked(base)
+    rows, groups = screen(problem, base)
+    chi2_red_base = chk["chi2"] / base.n
+    z_base = whiteness(problem, chk["residuals"])
+    result = {"base": base, "screen": rows, "indistinguishable": groups, "best": None,
+              "best_fit": None, "dbic": None, "held_out": None, "explained": None,
+              "chi2_per_sample_base": chi2_red_base, "whiteness_base": z_base,
+              "whiteness_best": None}
+    best = next((d for d in rows if d["identifiable"]), None)
+    structured = chi2_red_base > STRUCTURED_CHI2 or z_base >= Z_WHITE
+    effect = UNEXPLAINED if structured else NONE
+    if best is not None:
+        cand = next(c for c in problem.candidates if c.name == best["name"])
+        f = problem.fit(list(BASE) + [cand.param])
+        fchk = problem.checked(f)
+        if problem.moved(f) > CHORD_STEPS:
+            log(f"refit with {cand.name}: FE response moved {problem.moved(f):.2g} steps; one "
+                "chord step about the refit")
+            problem.chord(f)
+            f = problem.fit(list(BASE) + [cand.param])
+            fchk = problem.checked(f)
+        dbic = chk["chi2"] - fchk["chi2"] - math.log(base.n)
+        excess_b, excess_c = chi2_red_base - 1.0, fchk["chi2"] / f.n - 1.0
+        explained = 1.0 - excess_c / excess_b if excess_b > 0 else 0.0
+        ho = held_out(problem, cand.param, f.values[cand.param])
+        z_best = whiteness(problem, fchk["residuals"])
+        result.update(best=cand, best_fit=f, dbic=float(dbic), held_out=ho,
+                      explained=float(explained), whiteness_best=z_best)
+        ok_ho = ho["improves"] if ho is not None else True
+        if dbic > DBIC_MIN and ok_ho and explained >= MIN_EXPLAINED and z_best < Z_WHITE:
+            effect = cand.name
+    result["effect"] = effect
+    result["reduced"] = (None if len(problem.runs) >= 2 else
+                         "one run: no held-out check; the effect rests on dBIC alone")
+    return result
