@@ -134,3 +134,4 @@ def test_cli_writes_the_report_and_a_model_that_simulate_runs(cases, tmp_path):
                                          cfg.material.failure_stress_pa})
     np.testing.assert_allclose(f_sim, first_order_lag(ideal.time_s, ideal.axial_force_n,
                                                       cfg.load_cell_tau_s), atol=2e-9)
+

@@ -145,23 +145,27 @@ def read_run(path, velocity_m_s, iop_pa, approach_m=0.2e-3, label=None):
                np.asarray(t, float), np.asarray(x, float), np.asarray(f, float))
 
 
+def check_condition(source, velocity_m_s, iop_pa):
+    """DiscrepancyInputError if a condition (m/s, Pa) lies outside :data:`SPEED_RANGE_M_S` or
+    :data:`IOP_RANGE_PA`."""
+    from corneal_cut_sim.units import m_s_to_mm_s, pa_to_mmhg
+    if not SPEED_RANGE_M_S[0] <= velocity_m_s <= SPEED_RANGE_M_S[1]:
+        raise DiscrepancyInputError(
+            f"run {source}: {m_s_to_mm_s(velocity_m_s):g} mm/s is outside the model's range "
+            f"{m_s_to_mm_s(SPEED_RANGE_M_S[0]):g}-{m_s_to_mm_s(SPEED_RANGE_M_S[1]):g} mm/s")
+    if not IOP_RANGE_PA[0] - 1e-9 <= iop_pa <= IOP_RANGE_PA[1] + 1e-9:
+        raise DiscrepancyInputError(
+            f"run {source}: {pa_to_mmhg(iop_pa):g} mmHg is outside the model's range "
+            f"{pa_to_mmhg(IOP_RANGE_PA[0]):g}-{pa_to_mmhg(IOP_RANGE_PA[1]):g} mmHg")
+
+
 def check_runs(runs):
     """Checks over the runs: one sampling rate and conditions inside the model's range
     (:data:`SPEED_RANGE_M_S`, :data:`IOP_RANGE_PA`). Raises DiscrepancyInputError."""
-    from corneal_cut_sim.units import m_s_to_mm_s, pa_to_mmhg
     if not runs:
-        raise DiscrepancyInputError("no runs given: pass --run FILE:VELOCITY_MM_S:IOP_MMHG "
-                                    "(or --paper)")
+        raise DiscrepancyInputError("no runs given: pass --run FILE:VELOCITY_MM_S:IOP_MMHG")
     for r in runs:
-        if not SPEED_RANGE_M_S[0] <= r.velocity_m_s <= SPEED_RANGE_M_S[1]:
-            raise DiscrepancyInputError(
-                f"run {r.source}: {m_s_to_mm_s(r.velocity_m_s):g} mm/s is outside the model's "
-                f"range {m_s_to_mm_s(SPEED_RANGE_M_S[0]):g}-{m_s_to_mm_s(SPEED_RANGE_M_S[1]):g} "
-                "mm/s")
-        if not IOP_RANGE_PA[0] - 1e-9 <= r.iop_pa <= IOP_RANGE_PA[1] + 1e-9:
-            raise DiscrepancyInputError(
-                f"run {r.source}: {pa_to_mmhg(r.iop_pa):g} mmHg is outside the model's range "
-                f"{pa_to_mmhg(IOP_RANGE_PA[0]):g}-{pa_to_mmhg(IOP_RANGE_PA[1]):g} mmHg")
+        check_condition(r.source, r.velocity_m_s, r.iop_pa)
     dts = [r.sample_interval_s for r in runs]
     if max(dts) > min(dts) * (1.0 + RATE_TOLERANCE):
         rates = ", ".join(f"{r.source}: {1.0 / dt:.4g} Hz" for r, dt in zip(runs, dts))

@@ -5,7 +5,8 @@ more per FE parameter, each moved by its step: finite differences); a law of the
 its exact change of G_c in each run; the sensor terms (offset per run, load cell lag) are
 applied exactly. A base refit whose FE check misses its linear chi^2 by more than RECENTRE is
 done again about its own values; a candidate's refit that moved the FE response by more than
-CHORD_STEPS steps takes one chord step (its own FE runs as the centre, the derivatives kept).
+CHORD_STEPS steps takes chord steps (its own FE runs as the centre, the derivatives kept; at
+most CHORD_ITERATIONS).
 Every fit is a least-squares fit of the measured forces weighted by the noise estimated from
 the data (residuals.noise_sd); every verdict is checked on FE runs at the fitted values.
 
@@ -42,7 +43,10 @@ Z_WHITE = 4.0
 RECENTRE = 0.2
 #: a refit whose FE response moved more than this many finite-difference steps takes one chord
 #: step about itself
-CHORD_STEPS = 1.0
+CHORD_STEPS = 0.25
+#: a fit moves an FE parameter at most this many finite-difference steps from the centre
+TRUST_STEPS = 5.0
+CHORD_ITERATIONS = 3
 
 
 def _catalog_start(cfg, p):
@@ -105,15 +109,16 @@ class Fit:
 
 
 class Problem:
-    """The runs, their noise, the simulator and the linearised model."""
+    """The runs (measured force curves), their noise, the simulator and the linearised
+    model; :meth:`data`, :meth:`observe` and :meth:`noise_of` say what is observed."""
 
     def __init__(self, runs, sim, cfg, candidates=CATALOG, log=None):
         self.runs, self.sim, self.cfg = runs, sim, cfg
         self.log = log or (lambda _t: None)
-        self.sigma = [max(noise_sd(r.force_n), 1e-6) for r in runs]
+        self.sigma = [self.noise_of(r) for r in runs]
         self.candidates = list(candidates)
         self.lag = next((c.param for c in self.candidates if c.param.kind == "lag"), None)
-        self.n = int(sum(len(r.force_n) for r in runs))
+        self.n = int(sum(len(self.data(k)) for k in range(len(runs))))
         fe = list(BASE) + [c.param for c in self.candidates if c.param.kind == "fe"]
         centre = {p: _catalog_start(cfg, p) for p in fe}
         self.tau0 = float(cfg.load_cell_tau_s)
@@ -125,6 +130,20 @@ class Problem:
         self.gc = BASE[0]
         self.laws = [c.param for c in self.candidates if c.param.kind == "toughness"]
         self.lin = Linearisation.build(sim, cfg, runs, centre, fe)
+
+    # -- what is observed -----------------------------------------------------------------------
+    def noise_of(self, run):
+        """The noise (N) of a run's samples, from its data alone."""
+        return max(noise_sd(run.force_n), 1e-6)
+
+    def data(self, k):
+        """The measured values (n,) of run k."""
+        return self.runs[k].force_n
+
+    def observe(self, k, force, trace, tau, offset):
+        """What run k would measure (n,) of a simulated force (m,) N on trace's samples,
+        through the load cell (tau s), plus the offset (N)."""
+        return on_run_samples(self.runs[k], trace, force[:, None], max(tau, 0.0))[:, 0] + offset
 
     # -- the linear model --------------------------------------------------------------------
     def predict(self, k, values, offset):
@@ -138,8 +157,7 @@ class Problem:
                        for p in lin.fe_params])
         u = lin.base_force[k] + lin.d_force[k] @ dx
         tau = values.get(self.lag, self.tau0) if self.lag is not None else self.tau0
-        return on_run_samples(self.runs[k], lin.traces[k], u[:, None], max(tau, 0.0))[:, 0] \
-            + offset
+        return self.observe(k, u, lin.traces[k], tau, offset)
 
     def _law_factor(self, k, values):
         """G_c factor (-) of the toughness laws at `values` (missing: the centre's) in run k."""
@@ -157,13 +175,15 @@ class Problem:
         centre = dict(self.start)
         centre.update(self.lin.centre)
         scale = [step_of(p, centre) if p in self.lin.centre else p.step for p in free]
-        x0 = np.zeros(len(free) + len(run_ids))
-        lo = np.full(x0.size, -np.inf)
+        n_off = len(run_ids)
+        x0 = np.zeros(len(free) + n_off)
+        lo, hi = np.full(x0.size, -np.inf), np.full(x0.size, np.inf)
         for i, p in enumerate(free):
             lo[i] = (p.lower - centre[p]) / scale[i]
-        for j, k in enumerate(run_ids):  # offsets start at the mean gap
-            x0[len(free) + j] = float(np.mean(self.runs[k].force_n
-                                              - self.predict(k, fixed, 0.0)))
+            if p.kind != "lag":  # the linear FE model is trusted this many steps out
+                lo[i], hi[i] = max(lo[i], -TRUST_STEPS), TRUST_STEPS
+        for j, k in enumerate(run_ids[:n_off]):  # offsets start at the mean gap
+            x0[len(free) + j] = float(np.mean(self.data(k) - self.predict(k, fixed, 0.0)))
         x0 = np.maximum(x0, lo + 1e-12)
 
         def values_of(x):
@@ -171,15 +191,22 @@ class Problem:
             v.update({p: centre[p] + x[i] * scale[i] for i, p in enumerate(free)})
             return v
 
+        def offset(x, j):
+            return x[len(free) + j] if n_off else 0.0
+
         def resid(x):
             v = values_of(x)
-            return np.concatenate([(self.runs[k].force_n
-                                    - self.predict(k, v, x[len(free) + j])) / self.sigma[k]
-                                   for j, k in enumerate(run_ids)])
+            return np.concatenate([(self.data(k) - self.predict(k, v, offset(x, j)))
+                                   / self.sigma[k] for j, k in enumerate(run_ids)])
 
-        sol = least_squares(resid, x0, bounds=(lo, np.inf), x_scale=np.r_[np.ones(len(free)),
-                                                                          np.full(len(run_ids),
-                                                                                  0.01)])
+        if x0.size == 0:  # nothing free: the residual as it is
+            x0 = np.zeros(0)
+            fun = resid(x0)
+            return Fit([], values_of(x0), {}, [0.0] * len(run_ids), [0.0] * len(run_ids),
+                       float(fun @ fun), self._split(fun, run_ids), fun.size)
+        # derivatives over 1/20 of a finite-difference step
+        sol = least_squares(resid, x0, bounds=(lo, hi), diff_step=0.05,
+                            x_scale=np.r_[np.ones(len(free)), np.full(n_off, 0.01)])
         n = sol.fun.size
         chi2 = float(sol.fun @ sol.fun)
         try:
@@ -188,14 +215,19 @@ class Problem:
         except np.linalg.LinAlgError:
             sd = np.full(x0.size, np.nan)
         v = values_of(sol.x)
+        offs = [float(o) for o in sol.x[len(free):]] if n_off else [0.0] * len(run_ids)
+        offs_sd = [float(o) for o in sd[len(free):]] if n_off else [0.0] * len(run_ids)
+        return Fit(list(free), v, {p: float(sd[i] * scale[i]) for i, p in enumerate(free)},
+                   offs, offs_sd, chi2, self._split(sol.fun, run_ids), n)
+
+    def _split(self, fun, run_ids):
+        """Noise-unit residual vector -> residuals per run (data units)."""
         res, start = [], 0
         for k in run_ids:
-            m = len(self.runs[k].force_n)
-            res.append(sol.fun[start:start + m] * self.sigma[k])
+            m = len(self.data(k))
+            res.append(fun[start:start + m] * self.sigma[k])
             start += m
-        return Fit(list(free), v, {p: float(sd[i] * scale[i]) for i, p in enumerate(free)},
-                   [float(o) for o in sol.x[len(free):]],
-                   [float(s) for s in sd[len(free):]], chi2, res, n)
+        return res
 
     # -- FE check of a fit -------------------------------------------------------------------
     def checked(self, fit):
@@ -207,9 +239,8 @@ class Problem:
         for k, r in enumerate(self.runs):
             tr = self.sim.trace(r.velocity_m_s, r.iop_pa, overrides_for(self.cfg, fe))
             traces.append(tr)
-            pred = on_run_samples(r, tr, tr.axial_force_n[:, None], max(tau, 0.0))[:, 0] \
-                + fit.offsets[k]
-            res.append(r.force_n - pred)
+            pred = self.observe(k, tr.axial_force_n, tr, tau, fit.offsets[k])
+            res.append(self.data(k) - pred)
             preds.append(pred)
             chi2 += float(np.sum((res[-1] / self.sigma[k]) ** 2))
         fit.checked = {"residuals": res, "chi2": chi2, "predictions": preds, "traces": traces}
@@ -377,8 +408,10 @@ def decide(problem):
         cand = next(c for c in problem.candidates if c.name == best["name"])
         f = problem.fit(list(BASE) + [cand.param])
         fchk = problem.checked(f)
-        if problem.moved(f) > CHORD_STEPS:
-            log(f"refit with {cand.name}: FE response moved {problem.moved(f):.2g} steps; one "
+        for _ in range(CHORD_ITERATIONS):
+            if problem.moved(f) <= CHORD_STEPS:
+                break
+            log(f"refit with {cand.name}: FE response moved {problem.moved(f):.2g} steps; a "
                 "chord step about the refit")
             problem.chord(f)
             f = problem.fit(list(BASE) + [cand.param])
