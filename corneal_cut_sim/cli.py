@@ -412,8 +412,9 @@ def build_parser():
                         description="Refits the base parameters (G_c, A, a force offset per "
                         "run) to measured insertions, screens a catalog of candidate effects "
                         "(load_cell_lag, toughness_rate, friction, iop_sensitivity) against the "
-                        "residual, refits with the best and accepts it only on dBIC > 10 and a "
-                        "held-out improvement. Writes report.md, report.json, residual PNGs "
+                        "residual, refits with the best and accepts it only on dBIC > 10, a "
+                        "held-out improvement (with two runs or more) and a white residual "
+                        "left; else the answer is none or unexplained. Writes report.md, report.json, residual PNGs "
                         "and model.yaml (a --config for simulate) into a new or empty folder.")
     di.add_argument("--run", action="append", required=True, metavar="FILE:V_MM_S:IOP_MMHG",
                     help="a measured run: a CSV (time_s, insertion_m, axial_force_n) or a bag "

@@ -1,5 +1,6 @@
-"""Measured runs at the edge of the discrepancy workflow: each bad input of the issue's list
-gets one clear error (exit 2 on the command line), and the good forms are read in SI."""
+"""Measured runs at the edge of the discrepancy workflow: each bad input (different sampling
+rates, missing CSV columns or NaN rows, a bag without the load cell, a condition outside the
+model) gets one clear error (exit 2 on the command line), and the good forms are read in SI."""
 from pathlib import Path
 
 import numpy as np

@@ -56,6 +56,7 @@ def cases(tmp_path_factory):
         mp.setattr(workflow, "analyse", analyse)
         code = main(["discrepancy", *args, "--out", str(folder / "out")])
     out["load_cell_lag"] = (*seen[0], truths, true)
+    out["single"] = workflow.analyse([runs[1]], cfg, sim=sim)
     out["cli"] = (code, folder / "out", true, sim)
     return out
 
@@ -135,3 +136,17 @@ def test_cli_writes_the_report_and_a_model_that_simulate_runs(cases, tmp_path):
     np.testing.assert_allclose(f_sim, first_order_lag(ideal.time_s, ideal.axial_force_n,
                                                       cfg.load_cell_tau_s), atol=2e-9)
 
+
+
+def test_single_run_is_a_worded_reduced_analysis(cases):
+    """One run (the 2 mm/s one of the hidden lag): no held-out check, and the result says so;
+    the lag is still named (on dBIC, explained fraction and whiteness), within 15 %."""
+    _problem, result = cases["single"]
+    assert result["held_out"] is None
+    assert "no held-out check" in result["reduced"]
+    tau = result["best_fit"].values[candidate("load_cell_lag").param]
+    true = cases["load_cell_lag"][3]
+    print(f"single run: effect {result['effect']}, tau {tau:.4g} (true {true:.4g}), dBIC "
+          f"{result['dbic']:.1f}")
+    assert result["effect"] == "load_cell_lag"
+    assert abs(tau - true) <= 0.15 * true

@@ -182,6 +182,8 @@ class Problem:
             lo[i] = (p.lower - centre[p]) / scale[i]
             if p.kind != "lag":  # the linear FE model is trusted this many steps out
                 lo[i], hi[i] = max(lo[i], -TRUST_STEPS), TRUST_STEPS
+            else:  # a lag far below the sample interval has no slope: start at one step
+                x0[i] = max(x0[i], 1.0 - centre[p] / scale[i])
         for j, k in enumerate(run_ids[:n_off]):  # offsets start at the mean gap
             x0[len(free) + j] = float(np.mean(self.data(k) - self.predict(k, fixed, 0.0)))
         x0 = np.maximum(x0, lo + 1e-12)
