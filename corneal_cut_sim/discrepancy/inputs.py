@@ -13,11 +13,12 @@ from pathlib import Path
 
 import numpy as np
 
+from corneal_cut_sim import interface
 from corneal_cut_sim.discrepancy.errors import DiscrepancyInputError
 from corneal_cut_sim.units import mm_s_to_m_s, mmhg_to_pa
 
 REQUIRED_COLUMNS = ("time_s", "insertion_m", "axial_force_n")
-FORCE_TOPIC, FORCE_TYPE = "/keratome/measured_cf", "geometry_msgs/msg/WrenchStamped"
+FORCE_TOPIC, FORCE_TYPE = interface.MEASURED_CF.name, interface.MEASURED_CF.type
 #: the conditions the model is fitted for: blade speed (m/s) and IOP (Pa)
 SPEED_RANGE_M_S = (0.5e-3, 4.0e-3)
 IOP_RANGE_PA = (mmhg_to_pa(10.0), mmhg_to_pa(25.0))
