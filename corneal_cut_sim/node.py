@@ -809,6 +809,11 @@ class CuttingCore:
         dropped = self._drop_queue("reset")
         self.session.reset()
         self.gate.reset()
+        self._state_reset()
+        return dropped
+
+    def _state_reset(self):
+        """The published state starts again (model lock held): figures, markers cleared."""
         self._state_stamp_ns = None
         self._model_stats = self._read_model_stats()
         with self._stats_lock:
@@ -817,7 +822,6 @@ class CuttingCore:
         self.marker_pub.publish(markers.delete_all(
             _header(self.get_clock().now().nanoseconds, self.frame_id)))
         self._published_version = -1
-        return dropped
 
     def reset(self):
         """Back to the pressurised initial state; returns the number of discarded queued poses.
@@ -828,14 +832,7 @@ class CuttingCore:
             with self._model_lock:
                 self._clear_counts()
                 self.last_error = ""
-                self._state_stamp_ns = None
-                self._model_stats = self._read_model_stats()
-                with self._stats_lock:
-                    self._version += 1
-                self._pending = None
-                self.marker_pub.publish(markers.delete_all(
-                    _header(self.get_clock().now().nanoseconds, self.frame_id)))
-                self._published_version = -1
+                self._state_reset()
             return dropped
         with self._model_lock:
             self._clear_counts()

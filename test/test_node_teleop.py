@@ -24,13 +24,13 @@ from corneal_cut_sim.haptic.local_model import LocalModel  # noqa: E402
 from corneal_cut_sim.node import POSE_TOPIC, CuttingNode  # noqa: E402
 from corneal_cut_sim.node_checks import wrench_about  # noqa: E402
 from corneal_cut_sim.scenario.session import CuttingSession  # noqa: E402
+from node_helpers import wait_for  # noqa: E402
 
 S2 = math.sqrt(0.5)
 Q_DOWN = (0.0, S2, 0.0, S2)     # blade +x pointing down (-z)
 Z0 = 0.69e-3 + 0.2e-3           # tip 0.2 mm above the apex, m
 V = 0.5e-3                      # 0.5 mm/s down: 0.3 mm into the tissue in 1 s
 DT_NS = 1_000_000               # 1 kHz
-WAIT_S = 120.0
 #: FE state after teleop vs the exact run of the stepped poses: node positions (m). The same
 #: session, the same (time, pose) sequence, one numba thread: expected bit-identical.
 STATE_TOL_M = 1e-12
@@ -48,15 +48,6 @@ def pose_msg(stamp, z, x=0.0):
 
 def stamp_of(msg):
     return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-
-
-def wait_for(pred, what, timeout=WAIT_S):
-    t_end = time.monotonic() + timeout
-    while time.monotonic() < t_end:
-        if pred():
-            return
-        time.sleep(0.005)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
 class Harness:
