@@ -56,11 +56,22 @@ class Ros:
         sub = self.tester.create_subscription(msg_type, topic, got.append, qos)
         return got, sub
 
-    def call(self, client, request, what):
+    def call(self, client, request, what, resend_s=None):
+        """The response to request. resend_s: resend an idempotent request after this long
+        without an answer (a server process just started may lose the first response while
+        its reply path to this client is still being discovered)."""
         wait_for(client.service_is_ready, f"service of {what}")
-        future = client.call_async(request)
-        wait_for(future.done, what)
-        return future.result()
+        t_end = time.monotonic() + WAIT_S
+        while True:
+            future = client.call_async(request)
+            wait = WAIT_S if resend_s is None else min(resend_s, max(t_end - time.monotonic(), 0))
+            try:
+                wait_for(future.done, what, timeout=wait)
+                return future.result()
+            except AssertionError:
+                client.remove_pending_request(future)
+                if resend_s is None or time.monotonic() >= t_end:
+                    raise
 
     def close(self):
         self.ex.shutdown()

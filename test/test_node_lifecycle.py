@@ -195,12 +195,20 @@ def test_console_script_starts_unconfigured_and_serves_once_activated(ros):
     try:
         wait_for(lambda: get.service_is_ready() or proc.poll() is not None, "the process")
         assert proc.poll() is None, proc.stdout.read()
-        assert ros.call(get, GetState.Request(), "get_state").current_state.id == \
-            State.PRIMARY_STATE_UNCONFIGURED
-        for tid in (Transition.TRANSITION_CONFIGURE, Transition.TRANSITION_ACTIVATE):
+        assert ros.call(get, GetState.Request(), "get_state", resend_s=2.0).current_state.id \
+            == State.PRIMARY_STATE_UNCONFIGURED   # the reply path to this client now exists
+        for tid, state in ((Transition.TRANSITION_CONFIGURE, State.PRIMARY_STATE_INACTIVE),
+                           (Transition.TRANSITION_ACTIVATE, State.PRIMARY_STATE_ACTIVE)):
             req = ChangeState.Request()
             req.transition.id = tid
-            assert ros.call(change, req, f"transition {tid}").success
+            wait_for(change.service_is_ready, "change_state")
+            future = change.call_async(req)
+            # a lost reply of a new client: the state tells whether the transition was made
+            wait_for(lambda: future.done() or ros.call(
+                get, GetState.Request(), "get_state", resend_s=2.0).current_state.id == state,
+                f"transition {tid}")
+            if future.done():
+                assert future.result().success
         wait_for(lambda: pub.get_subscription_count() >= 1, "the pose subscription")
         sent, t0 = [], 9_000_000_000_000
 
