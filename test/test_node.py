@@ -923,3 +923,55 @@ def test_launch_file_names_the_console_script():
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     assert mod.generate_launch_description() is not None
+
+
+def test_tf_broadcasts_through_a_stand_in_tf2_msgs(fresh, monkeypatch):
+    """tf2_msgs is not in the pip wheels: with a record-only stand-in of its TFMessage and of
+    the publishers, the node sends the static world -> eye once (the eye_pose_in_world pose)
+    and eye -> keratome_tip at each accepted pose, with the pose's stamp and tip."""
+    import types
+
+    from corneal_cut_sim import frames
+    h = fresh
+
+    class TFMessage:
+        def __init__(self, transforms):
+            self.transforms = transforms
+
+    msg_mod, pkg = types.ModuleType("tf2_msgs.msg"), types.ModuleType("tf2_msgs")
+    msg_mod.TFMessage, pkg.msg = TFMessage, msg_mod
+    monkeypatch.setitem(sys.modules, "tf2_msgs", pkg)
+    monkeypatch.setitem(sys.modules, "tf2_msgs.msg", msg_mod)
+    sent = {}
+
+    class Recorder:
+        def __init__(self, topic):
+            self.msgs = sent.setdefault(topic, [])
+
+        def publish(self, m):
+            self.msgs.append(m)
+
+    monkeypatch.setattr(h.node, "create_publisher", lambda typ, topic, *a, **kw: Recorder(topic))
+    monkeypatch.setattr(h.node, "eye_in_world", frames.Transform(
+        np.array([0.01, -0.02, 0.03]), np.array([0.0, 0.0, S2, S2])))
+    _, tf_pub = h.node._open_tf()
+    (static,) = sent["/tf_static"]
+    (t,) = static.transforms
+    assert (t.header.frame_id, t.child_frame_id) == ("world", "eye")
+    tr, ro = t.transform.translation, t.transform.rotation
+    assert (tr.x, tr.y, tr.z) == (0.01, -0.02, 0.03)
+    np.testing.assert_allclose([ro.x, ro.y, ro.z, ro.w], [0.0, 0.0, S2, S2], atol=1e-15)
+    h.node._tf_pub = tf_pub
+    try:
+        st, msgs = valid_sequence(h, 3)
+        h.publish(msgs)
+        h.wait_wrenches(3)
+    finally:
+        h.node._tf_pub = None
+    tips = [m.transforms[0] for m in sent["/tf"]]
+    assert [stamp_ns(t.header) for t in tips] == st
+    assert {(t.header.frame_id, t.child_frame_id) for t in tips} == {("eye", "keratome_tip")}
+    for t, m in zip(tips, msgs):
+        assert t.transform.translation.z == pytest.approx(m.pose.position.z, abs=1e-15)
+        np.testing.assert_allclose([t.transform.rotation.y, t.transform.rotation.w], [S2, S2],
+                                   atol=1e-12)
