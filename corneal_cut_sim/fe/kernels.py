@@ -220,6 +220,19 @@ def _element_outside(conn, e, x, lo, hi, plane_p, plane_n, s0, s1, s2):
     return False
 
 
+@njit(cache=True, inline="always")
+def _at_point(cpt_n, p, conn, e, field, s0, s1, s2):
+    """(s0, s1, s2) plus the nodal field (nn, 3) interpolated at cut point p of element e by
+    its shape-function values cpt_n[p] (8,)."""
+    for a in range(8):
+        na = cpt_n[p, a]
+        n = conn[e, a]
+        s0 += na * field[n, 0]
+        s1 += na * field[n, 1]
+        s2 += na * field[n, 2]
+    return s0, s1, s2
+
+
 @njit(cache=True)
 def add_embedded_contact(conn, cut_law, k_pt, body_ptr, plane_cuts, mu, v_eps,
                          cpt_elem, cpt_run, cpt_n, cpt_gated, elem_npts,
@@ -287,13 +300,7 @@ def add_embedded_contact(conn, cut_law, k_pt, body_ptr, plane_cuts, mu, v_eps,
         for p in range(cpt_run[r], cpt_run[r + 1]):
             if cpt_cut[p] != 0:
                 continue
-            px, py, pz = 0.0, 0.0, 0.0
-            for a in range(8):
-                na = cpt_n[p, a]
-                n = conn[e, a]
-                px += na * x[n, 0]
-                py += na * x[n, 1]
-                pz += na * x[n, 2]
+            px, py, pz = _at_point(cpt_n, p, conn, e, x, 0.0, 0.0, 0.0)
             for b in range(nbody):
                 if (near >> min(b, 62)) & 1 == 0:
                     continue
@@ -329,12 +336,7 @@ def add_embedded_contact(conn, cut_law, k_pt, body_ptr, plane_cuts, mu, v_eps,
                     fn = env * pen / gm
                 r0, r1, r2 = -body_v[b, 0], -body_v[b, 1], -body_v[b, 2]
                 if mu > 0.0:
-                    for a in range(8):
-                        na = cpt_n[p, a]
-                        n = conn[e, a]
-                        r0 += na * v[n, 0]
-                        r1 += na * v[n, 1]
-                        r2 += na * v[n, 2]
+                    r0, r1, r2 = _at_point(cpt_n, p, conn, e, v, r0, r1, r2)
                 f0, f1, f2 = _with_friction(fn, plane_n[j_best, 0], plane_n[j_best, 1],
                                             plane_n[j_best, 2], r0, r1, r2, mu, v_eps)
                 for a in range(8):
