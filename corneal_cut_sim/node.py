@@ -367,20 +367,12 @@ class CuttingCore:
     # -- teleop -------------------------------------------------------------------------
     def _make_teleop(self):
         """The TeleopCore: FE worker (started, on its own core where possible), guard."""
-        from corneal_cut_sim.haptic.fe_worker import FEWorker
-        from corneal_cut_sim.haptic.guard import OutputGuard
-        from corneal_cut_sim.haptic.local_model import SecantStiffness
-        from corneal_cut_sim.haptic.teleop import TeleopCore
+        from corneal_cut_sim.haptic.teleop import make_teleop
         split = placement.split()
         self.cpu_split = split
-        worker = FEWorker(self.session, self._model_lock,
-                          SecantStiffness(self.p["max_stiffness_n_m"]), self.p["fe_update_max_s"],
-                          solver_threads=self.p["solver_threads"] or 1,
-                          cpus=split[0] if split else None,
-                          after_update=self._after_update, on_fault=self._on_fe_fault)
-        guard = OutputGuard(self.p["max_force_n"], self.p["max_force_step_n"],
-                            self.p["stale_timeout_s"], self.p["output_ramp_s"])
-        return TeleopCore(self.gate, worker.start(), guard)
+        return make_teleop(self.session, self._model_lock, self.gate, self.p,
+                           cpus=split[0] if split else None,
+                           after_update=self._after_update, on_fault=self._on_fe_fault)
 
     def place_executor_thread(self):
         """Teleop, called on the thread that will spin: pin it off the FE's core and give it

@@ -103,21 +103,15 @@ def in_process(session, cfg, seconds, progress, time_scale=1.0):
     factor time_scale then keeps up as one at RTF 1 would with real-time input."""
     from corneal_cut_sim import interface
     from corneal_cut_sim.haptic import placement
-    from corneal_cut_sim.haptic.fe_worker import FEWorker
-    from corneal_cut_sim.haptic.guard import OutputGuard
-    from corneal_cut_sim.haptic.local_model import SecantStiffness
-    from corneal_cut_sim.haptic.teleop import TeleopCore
+    from corneal_cut_sim.haptic.teleop import make_teleop
     from corneal_cut_sim.node_checks import PoseGate, PoseSample
     d = {n: p.default for n, p in interface.PARAMETERS.items()}
     split = placement.split()
-    lock = threading.Lock()
-    worker = FEWorker(session, lock, SecantStiffness(d["max_stiffness_n_m"]),
-                      d["fe_update_max_s"], solver_threads=1,
-                      cpus=split[0] if split else None, keep_history=True)
-    guard = OutputGuard(d["max_force_n"], d["max_force_step_n"], d["stale_timeout_s"],
-                        d["output_ramp_s"])
-    core = TeleopCore(PoseGate(max_speed_m_s=d["max_blade_speed_mm_s"] * 1e-3,
-                               max_time_gap_s=d["max_time_gap_s"]), worker.start(), guard)
+    gate = PoseGate(max_speed_m_s=d["max_blade_speed_mm_s"] * 1e-3,
+                    max_time_gap_s=d["max_time_gap_s"])
+    core = make_teleop(session, threading.Lock(), gate, d, cpus=split[0] if split else None,
+                       keep_history=True)
+    worker = core.worker
     session.reset()
     pinned_main = placement.pin_this_thread(split[1]) if split else False
     tips, rot, quat = insertion_poses(cfg, seconds)
