@@ -6,6 +6,7 @@ output path, a bag, a node, a recording, an unstable run) is printed as one line
 exit 1. Commands raise, they print no errors themselves. Output paths follow
 :mod:`corneal_cut_sim.outputs`: checked before any work, never overwritten."""
 import argparse
+import os
 import sys
 import traceback
 
@@ -49,7 +50,8 @@ def cmd_bench(args):
         return 0
     if args.discrepancy:  # the workflow's confusion matrix over seeded twin trials
         from corneal_cut_sim.discrepancy import bench as dbench
-        r = dbench.run(_scenario_config(args), trials=args.trials, log=progress.write)
+        r = dbench.run(_scenario_config(args), trials=args.trials, log=progress.write,
+                       workers=args.workers)
         print(json.dumps({"discrepancy": r}, indent=2, default=str) if args.json
               else dbench.format_report(r))
         return 0
@@ -348,6 +350,9 @@ def build_parser():
                         "and the total")
     b.add_argument("--trials", type=int, default=20,
                    help="for --discrepancy: seeded trials per hidden effect")
+    b.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+                   help="for --discrepancy: local worker processes, one numba thread each "
+                        "(default: the CPU count)")
     b.add_argument("--config", default=None, help="for --discrepancy: " + SCENARIO_CONFIG_HELP)
     b.add_argument("--node", action="store_true",
                    help="instead: replay the 2 mm/s fixture through the node over DDS at real "

@@ -7,7 +7,8 @@ the names in both catalog.NAMES and twin.HIDDEN, in catalog order), then the nul
 catalog entry with a twin entry joins by itself. Trials that share a hidden magnitude share its
 simulations: each trial's magnitude is one of :data:`LEVELS` evenly spaced levels of the twin's
 range (seeded pick), and one simulator (its FE runs cached) serves every trial; a hidden lag
-or nothing hidden needs no FE run for the data (the sensor is applied to the ideal run)."""
+or nothing hidden needs no FE run for the data (the sensor is applied to the ideal run). The
+groups of one magnitude can run in several local processes (``workers``), with the same rows."""
 import time
 
 import numpy as np
@@ -33,41 +34,113 @@ def levels(hidden):
     return np.linspace(lo, hi, LEVELS)
 
 
-def run(cfg, trials=20, seed=0, effects=None, log=None):
-    """{'rows': [{hidden, true, named, value, stderr, recovered, wall_s}], 'confusion':
-    {hidden: {named: count}}, 'right': {hidden: fraction named right}, 'recovery': {hidden:
-    fraction recovered}, 'false_discoveries': int, 'workflow_wall_s': median wall time of one
-    analysis (s), 'workflow_wall_min_s', 'total_wall_s', 'fe_runs': int, 'trials': int}.
-    effects: the hidden effects (default :func:`trial_effects`)."""
+def trial_plan(trials, seed=0, effects=None):
+    """[(e, k, hidden, magnitude)] of the benchmark, grouped: trials of one hidden magnitude
+    are consecutive (they share its FE runs); trial k of effect e draws from the seeded
+    generator [seed, k, e] (its magnitude level first, then the data's noise)."""
     effects = trial_effects() if effects is None else tuple(effects)
-    sim = Simulator(cfg)
-    rows = []
-    t_all = time.perf_counter()
+    plan = []
     for e, hidden in enumerate(effects):
         for k in range(trials):
             rng = np.random.default_rng([seed, k, e])
             magnitude = None if hidden is None else float(rng.choice(levels(hidden)))
-            runs, _truths, true = twin_runs(sim, cfg.iop_pa, rng, hidden, magnitude=magnitude)
-            t0 = time.perf_counter()
-            _problem, result = analyse(runs, cfg, sim=sim)
-            wall = time.perf_counter() - t0
-            named = result["effect"]
-            row = {"hidden": hidden or NONE, "true": true, "named": named, "wall_s": wall,
-                   "value": None, "stderr": None, "recovered": None}
-            if hidden is not None and named == hidden:
-                p = candidate(hidden).param
-                v, sd = result["best_fit"].values[p], result["best_fit"].stderr[p]
-                row.update(value=float(v), stderr=float(sd),
-                           recovered=bool(abs(v - true) <= max(sd, 0.15 * abs(true))))
+            plan.append((e, k, hidden, magnitude))
+    return sorted(plan, key=lambda t: (t[0], -np.inf if t[3] is None else t[3], t[1]))
+
+
+def groups_of(plan):
+    """The plan split into its groups of one (hidden, magnitude), in order."""
+    out = {}
+    for t in plan:
+        out.setdefault((t[2], t[3]), []).append(t)
+    return list(out.values())
+
+
+def trial(sim, cfg, seed, e, k, hidden):
+    """One seeded trial on the shared simulator: its bench row."""
+    rng = np.random.default_rng([seed, k, e])
+    magnitude = None if hidden is None else float(rng.choice(levels(hidden)))
+    runs, _truths, true = twin_runs(sim, cfg.iop_pa, rng, hidden, magnitude=magnitude)
+    t0 = time.perf_counter()
+    _problem, result = analyse(runs, cfg, sim=sim)
+    wall = time.perf_counter() - t0
+    named = result["effect"]
+    row = {"hidden": hidden or NONE, "trial": k, "true": true, "named": named,
+           "wall_s": wall, "value": None, "stderr": None, "recovered": None}
+    if hidden is not None and named == hidden:
+        p = candidate(hidden).param
+        v, sd = result["best_fit"].values[p], result["best_fit"].stderr[p]
+        row.update(value=float(v), stderr=float(sd),
+                   recovered=bool(abs(v - true) <= max(sd, 0.15 * abs(true))))
+    return row
+
+
+#: the worker process's simulator (its FE runs cached across the groups it is given)
+_WORKER = {}
+
+
+def _worker_start(threads):
+    import numba
+    numba.set_num_threads(threads)
+
+
+def _group(cfg, seed, group):
+    """(rows, FE runs made) of one group of trials, in a worker process."""
+    sim = _WORKER.get(repr(cfg))
+    if sim is None:
+        sim = _WORKER[repr(cfg)] = Simulator(cfg)
+    before = sim.runs
+    rows = [trial(sim, cfg, seed, e, k, hidden) for e, k, hidden, _m in group]
+    return rows, sim.runs - before
+
+
+def run(cfg, trials=20, seed=0, effects=None, log=None, workers=1):
+    """{'rows': [{hidden, trial, true, named, value, stderr, recovered, wall_s}], 'confusion':
+    {hidden: {named: count}}, 'right': {hidden: fraction named right}, 'recovery': {hidden:
+    fraction recovered}, 'false_discoveries': int, 'workflow_wall_s': median wall time of one
+    analysis (s), 'workflow_wall_min_s', 'total_wall_s', 'fe_runs': int, 'trials': int,
+    'workers': int}. effects: the hidden effects (default :func:`trial_effects`). workers > 1:
+    the groups of one magnitude go to that many local processes, each with one numba thread
+    and its own simulator (the rows are the same as in one process: each trial depends only
+    on its seed and on FE runs, which are deterministic)."""
+    effects = trial_effects() if effects is None else tuple(effects)
+    plan = trial_plan(trials, seed, effects)
+    groups = groups_of(plan)
+    rows, fe_runs = [], 0
+    t_all = time.perf_counter()
+
+    def done(group_rows):
+        for row in group_rows:
             rows.append(row)
             if log:
-                log(f"{row['hidden']} trial {k}: named {named}"
+                log(f"{row['hidden']} trial {row['trial']}: named {row['named']}"
                     + (f", {row['value']:.4g}" if row["value"] is not None else "")
-                    + (f" (true {true:.4g})" if true is not None else "")
-                    + f", {wall:.1f} s, {sim.runs} FE runs so far")
+                    + (f" (true {row['true']:.4g})" if row["true"] is not None else "")
+                    + f", {row['wall_s']:.1f} s ({len(rows)}/{len(plan)})")
+
+    if workers <= 1:
+        sim = Simulator(cfg)
+        for group in groups:
+            done([trial(sim, cfg, seed, e, k, hidden) for e, k, hidden, _m in group])
+        fe_runs = sim.runs
+    else:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+        # spawned workers: a forked numba threading layer is not safe
+        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+                                 initializer=_worker_start, initargs=(1,)) as pool:
+            futures = [pool.submit(_group, cfg, seed, g) for g in groups]
+            for fut in as_completed(futures):
+                group_rows, n = fut.result()
+                fe_runs += n
+                done(group_rows)
+    order = {(h or NONE, k): i for i, (_e, k, h, _m) in enumerate(sorted(plan, key=lambda t: t[:2]))}
+    rows.sort(key=lambda r: order[(r["hidden"], r["trial"])])
     confusion = {}
+    for h in effects:
+        confusion[h or NONE] = {}
     for r in rows:
-        confusion.setdefault(r["hidden"], {}).setdefault(r["named"], 0)
+        confusion[r["hidden"]].setdefault(r["named"], 0)
         confusion[r["hidden"]][r["named"]] += 1
     right = {h: counts.get(h, 0) / trials for h, counts in confusion.items()}
     recovery = {h: float(np.mean([r["recovered"] is True for r in rows if r["hidden"] == h]))
@@ -77,8 +150,8 @@ def run(cfg, trials=20, seed=0, effects=None, log=None):
             "false_discoveries": sum(1 for r in rows if r["hidden"] == NONE
                                      and r["named"] not in (NONE, UNEXPLAINED)),
             "workflow_wall_s": float(np.median(walls)), "workflow_wall_min_s": float(min(walls)),
-            "total_wall_s": time.perf_counter() - t_all, "fe_runs": sim.runs, "trials": trials,
-            "mesh": cfg.mesh}
+            "total_wall_s": time.perf_counter() - t_all, "fe_runs": fe_runs, "trials": trials,
+            "workers": workers, "mesh": cfg.mesh}
 
 
 def format_report(rep, full_trials=20):
@@ -101,6 +174,7 @@ def format_report(rep, full_trials=20):
     lines.append(f"one workflow run: {rep['workflow_wall_s']:.1f} s median, "
                  f"{rep['workflow_wall_min_s']:.1f} s min; {rep['fe_runs']} FE runs in all")
     per_trial = rep["total_wall_s"] / max(len(rep["rows"]), 1)
-    lines.append(f"benchmark: {rep['total_wall_s']:.0f} s; at {full_trials} trials per row "
-                 f"about {per_trial * full_trials * len(rep['confusion']) / 60:.0f} min or less")
+    lines.append(f"benchmark: {rep['total_wall_s']:.0f} s in {rep.get('workers', 1)} "
+                 f"process(es); at {full_trials} trials per row about "
+                 f"{per_trial * full_trials * len(rep['confusion']) / 60:.0f} min or less")
     return "\n".join(lines)

@@ -3,11 +3,13 @@
 The FE response is linearised about a centre (one FE run per run's condition there, and one
 more per FE parameter, each moved by its step: finite differences); a law of the toughness is
 its exact change of G_c in each run; the sensor terms (offset per run, load cell lag) are
-applied exactly. A base refit whose FE check misses its linear chi^2 by more than RECENTRE is
-done again about its own values; a candidate's refit that moved the FE response by more than
-CHORD_STEPS steps takes chord steps (its own FE runs as the centre, the derivatives kept; at
-most CHORD_ITERATIONS); if they have not settled, it is linearised again at the refit (new
-finite differences there) and takes its chord steps once more.
+applied exactly. Every refit (the base one and each candidate's) is globalised on FE runs
+(:meth:`Problem.refine`): a step of the linear model, inside a trust region of TRUST_STEPS
+finite-difference steps, is kept only when the FE chi^2 at its values falls below the best
+so far; the columns learn from every FE check (a Broyden secant update), a kept step moves
+the centre there (its FE runs become the centre's forces), a refused one halves the trust
+region. It stops when a kept step moved the FE response by at most CHORD_STEPS steps, or the
+trust region falls below that, or after REFINE_CHECKS FE checks.
 Every fit is a least-squares fit of the measured forces weighted by the noise estimated from
 the data (residuals.noise_sd); every verdict is checked on FE runs at the fitted values.
 
@@ -45,14 +47,14 @@ MIN_EXPLAINED = 0.5
 EXCESS_Z = 2.0
 #: a residual is white noise while its pooled lag-1 autocorrelation, times sqrt(N), stays below
 Z_WHITE = 4.0
-#: re-linearise at the base fit if its FE check misses the linear chi^2 by this much (relative)
-RECENTRE = 0.2
-#: a refit whose FE response moved more than this many finite-difference steps takes one chord
-#: step about itself
+#: a refit has converged when a kept step moved the FE response at most this many
+#: finite-difference steps (the linear model is then trusted to that step)
 CHORD_STEPS = 0.25
-#: a fit moves an FE parameter at most this many finite-difference steps from the centre
+#: the largest trust region: a fit moves an FE parameter at most this many finite-difference
+#: steps from the centre
 TRUST_STEPS = 5.0
-CHORD_ITERATIONS = 3
+#: FE checks (one FE run per run's condition each) of one refit at most
+REFINE_CHECKS = 8
 #: the candidates refitted: the best-scoring one and the next ones scoring at least
 #: CONTENDER_SCORE of its |score| (CONTENDERS in all); the refit of the largest FE-checked dBIC
 #: is the best candidate (a score is a one-step slope: an effect's signature is not linear over
@@ -185,9 +187,10 @@ class Problem:
             f *= toughness_factor(self.cfg, p, v, run.velocity_m_s, run.iop_pa)
         return f
 
-    def fit(self, free, fixed=None, run_ids=None):
+    def fit(self, free, fixed=None, run_ids=None, trust=TRUST_STEPS):
         """Least-squares fit of params `free` (with `fixed` {Param: value}) and one offset per
-        run in run_ids (default all). Returns a :class:`Fit`."""
+        run in run_ids (default all), each FE or law parameter within `trust` steps of the
+        centre. Returns a :class:`Fit`."""
         fixed = dict(fixed or {})
         run_ids = list(range(len(self.runs))) if run_ids is None else list(run_ids)
         centre = dict(self.start)
@@ -199,7 +202,7 @@ class Problem:
         for i, p in enumerate(free):
             lo[i] = (p.lower - centre[p]) / scale[i]
             if p.kind != "lag":  # the linear FE model is trusted this many steps out
-                lo[i], hi[i] = max(lo[i], -TRUST_STEPS), TRUST_STEPS
+                lo[i], hi[i] = max(lo[i], -trust), trust
             else:  # a lag far below the sample interval has no slope: start at one step
                 x0[i] = max(x0[i], 1.0 - centre[p] / scale[i])
         for j, k in enumerate(run_ids[:n_off]):  # offsets start at the mean gap
@@ -268,8 +271,8 @@ class Problem:
 
     def chord(self, fit):
         """Move the linearisation's centre to a checked fit (its FE runs become the centre's
-        forces), keeping the finite-difference columns: one chord (simplified Newton) step
-        without new FE runs for the derivatives."""
+        forces), keeping the columns: a chord (simplified Newton) step without new FE runs for
+        the derivatives."""
         lin = self.lin
         lin.centre.update({p: v for p, v in fit.values.items()
                            if p in lin.centre or p in self.laws})
@@ -280,27 +283,88 @@ class Problem:
             lin.base_force[k] = tr.axial_force_n
             lin.traces[k] = tr
 
+    def _dx(self, k, values):
+        """(p,) move of run k's FE parameters from its centre to `values`, in steps."""
+        eff = dict(values)
+        eff[self.gc] = values.get(self.gc, self.lin.centre[self.gc]) \
+            * self._law_factor(k, values)
+        rc = self.lin.run_centre[k]
+        return np.array([(eff.get(p, rc[p]) - rc[p]) / self.lin.steps[p]
+                         for p in self.lin.fe_params])
+
     def moved(self, fit):
         """Largest move (in steps) of the FE response from the centre over the runs."""
-        out = 0.0
-        for k in range(len(self.runs)):
-            eff = dict(fit.values)
-            eff[self.gc] = fit.values.get(self.gc, self.lin.centre[self.gc]) \
-                * self._law_factor(k, fit.values)
-            rc = self.lin.run_centre[k]
-            out = max([out] + [abs(eff.get(p, rc[p]) - rc[p]) / self.lin.steps[p]
-                               for p in self.lin.fe_params])
-        return out
+        return max([0.0] + [float(np.max(np.abs(self._dx(k, fit.values)), initial=0.0))
+                            for k in range(len(self.runs))])
 
-    def recentre(self, values):
-        """Linearise again about the FE values of a fit (a law of the toughness in the centre,
-        after chord steps, is in each run's centre G_c, as :meth:`chord` puts it)."""
-        centre = dict(self.lin.centre)
-        centre.update({p: v for p, v in values.items() if p in centre})
-        self.lin = Linearisation.build(self.sim, self.cfg, self.runs, centre,
-                                       self.lin.fe_params)
+    def secant(self, fit):
+        """Broyden update of each run's columns from the centre to a checked fit: the FE change
+        the linear model missed, along the fit's move (the columns are new arrays: copies of
+        the linearisation share the old ones)."""
+        lin = self.lin
+        for k, tr in enumerate(fit.checked["traces"]):
+            dx = self._dx(k, fit.values)
+            du = tr.axial_force_n - lin.base_force[k]
+            nn = float(dx @ dx)
+            if nn < 1e-12 or du.shape != lin.base_force[k].shape:
+                continue
+            miss = du - lin.d_force[k] @ dx
+            lin.d_force[k] = lin.d_force[k] + np.outer(miss, dx / nn)
+
+    def relinearise(self, free):
+        """New finite differences about the centre for the FE parameters among `free` (the
+        other columns kept; a law of the toughness in the centre is in each run's centre G_c,
+        as :meth:`chord` puts it)."""
+        old, centre = self.lin, dict(self.lin.centre)
+        fe = [p for p in old.fe_params if p in free]
+        new = Linearisation.build(self.sim, self.cfg, self.runs, centre, fe)
         for k in range(len(self.runs)):
-            self.lin.run_centre[k][self.gc] = centre[self.gc] * self._law_factor(k, centre)
+            cols = [new.d_force[k][:, fe.index(p)] if p in fe else old.d_force[k][:, i]
+                    for i, p in enumerate(old.fe_params)]
+            new.d_force[k] = np.column_stack(cols)
+            new.run_centre[k][self.gc] = centre[self.gc] * self._law_factor(k, centre)
+        new.fe_params = list(old.fe_params)
+        new.steps = {p: new.steps.get(p, old.steps[p]) for p in old.fe_params}
+        self.lin = new
+
+    def centre_fit(self):
+        """The centre as a checked fit (offsets fitted; the linear model is exact there)."""
+        f = self.fit([], fixed=dict(self.lin.centre))
+        self.checked(f)
+        return f
+
+    def refine(self, free, best=None):
+        """Globalised least-squares refit of `free` (and the offsets) on FE runs, starting from
+        the checked fit `best` at the centre (default :meth:`centre_fit`): see the module
+        docstring. Returns the best checked :class:`Fit` (the centre is left there)."""
+        best = self.centre_fit() if best is None else best
+        trust, fresh = TRUST_STEPS, False
+        for _ in range(REFINE_CHECKS):
+            f = self.fit(free, trust=trust)
+            step = self.moved(f)
+            chk = self.checked(f)
+            self.secant(f)
+            kept = chk["chi2"] < best.checked["chi2"]
+            self.log(f"refit of {_names(free)}: {'kept' if kept else 'refused'} a step of "
+                     f"{step:.2g} (FE chi2 {chk['chi2']:.5g}, best {best.checked['chi2']:.5g})")
+            if kept:
+                self.chord(f)
+                best = f
+                trust = min(TRUST_STEPS, max(trust, 2.0 * step))
+            else:
+                trust = 0.5 * step
+            if (step if kept else trust) <= CHORD_STEPS:  # settled on these columns
+                if fresh:
+                    break
+                self.relinearise(free)  # new finite differences at the best: settled there too?
+                fresh, trust = True, TRUST_STEPS
+        if set(best.free) != set(free):  # no step kept: the start, with every free value
+            values = dict(best.values)
+            for p in free:
+                values.setdefault(p, self.lin.centre.get(p, self.start[p]))
+            best = Fit(list(free), values, dict(f.stderr), best.offsets, best.offset_stderr,
+                       best.chi2, best.residuals, best.n, best.checked)
+        return best
 
     # -- screening -----------------------------------------------------------------------------
     def signatures(self, fit):
@@ -332,6 +396,10 @@ class Problem:
             coef, *_ = np.linalg.lstsq(B, g, rcond=None)
             raw[c.name], proj[c.name] = g, g - B @ coef
         return proj, raw
+
+
+def _names(params):
+    return "+".join(p.name for p in params)
 
 
 def screen(problem, base_fit):
@@ -424,15 +492,8 @@ def whiteness(problem, residuals):
 def decide(problem):
     """The whole analysis: base refit, screen, refit with the best, accept. Returns a dict for
     the report."""
-    log = problem.log
-    base = problem.fit(list(BASE))
-    chk = problem.checked(base)
-    if chk["chi2"] > (1 + RECENTRE) * base.chi2 + 0.05 * base.n:
-        log(f"base refit: FE chi2 {chk['chi2']:.4g} against linear {base.chi2:.4g}; "
-            "linearising again at the refit")
-        problem.recentre(base.values)
-        base = problem.fit(list(BASE))
-        chk = problem.checked(base)
+    base = problem.refine(list(BASE))
+    chk = base.checked
     rows, groups = screen(problem, base)
     chi2_red_base = chk["chi2"] / base.n
     z_base = whiteness(problem, chk["residuals"])
@@ -446,24 +507,8 @@ def decide(problem):
     for d in contenders(rows):  # each refit from the base linearisation, the best one kept
         problem.lin = lin0.copy()
         cand = next(c for c in problem.candidates if c.name == d["name"])
-        f = problem.fit(list(BASE) + [cand.param])
-        fchk = problem.checked(f)
-        for attempt in range(2):  # chord steps; if they do not settle, new derivatives there
-            for _ in range(CHORD_ITERATIONS):
-                if problem.moved(f) <= CHORD_STEPS:
-                    break
-                log(f"refit with {cand.name}: FE response moved {problem.moved(f):.2g} steps; "
-                    "a chord step about the refit")
-                problem.chord(f)
-                f = problem.fit(list(BASE) + [cand.param])
-                fchk = problem.checked(f)
-            if attempt or problem.moved(f) <= CHORD_STEPS:
-                break
-            log(f"refit with {cand.name}: chord steps still moving ({problem.moved(f):.2g} "
-                "steps); linearising again at the refit")
-            problem.recentre(f.values)
-            f = problem.fit(list(BASE) + [cand.param])
-            fchk = problem.checked(f)
+        f = problem.refine(list(BASE) + [cand.param], best=base)
+        fchk = f.checked
         dbic = chk["chi2"] - fchk["chi2"] - math.log(base.n)
         tried.append({"name": cand.name, "delta_bic": float(dbic)})
         if won is None or dbic > won[3]:
