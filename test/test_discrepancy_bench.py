@@ -77,3 +77,27 @@ def test_confusion_recovery_and_false_discoveries(monkeypatch):
     text = bench.format_report(rep)
     assert "named right overall: 7/9" in text and "false discoveries in the null trials: 1" in text
     assert "one workflow run:" in text and "at 20 trials per row" in text
+
+
+def test_plan_groups_the_trials_of_one_magnitude():
+    """Every seeded trial once, its magnitude the seeded pick of the levels; the trials of one
+    (effect, magnitude) consecutive: a group shares its FE runs (in one worker)."""
+    effects = ("load_cell_lag", "friction", None)
+    plan = bench.trial_plan(7, seed=3, effects=effects)
+    assert sorted((e, k) for e, k, _h, _m in plan) == [(e, k) for e in range(3) for k in range(7)]
+    for e, k, hidden, magnitude in plan:
+        assert hidden == effects[e]
+        if hidden is None:
+            assert magnitude is None
+        else:
+            rng = np.random.default_rng([3, k, e])
+            assert magnitude == float(rng.choice(bench.levels(hidden)))
+    groups = bench.groups_of(plan)
+    keys = [(g[0][2], g[0][3]) for g in groups]
+    assert len(keys) == len(set(keys))
+    assert sum(len(g) for g in groups) == len(plan)
+    assert all({(t[2], t[3]) for t in g} == {(g[0][2], g[0][3])} for g in groups)
+    assert len([k for k in keys if k[0] is None]) == 1
+    pieces = bench.groups_of(plan, most=2)
+    assert all(len(g) <= 2 for g in pieces) and sum(len(g) for g in pieces) == len(plan)
+    assert all(len({(t[2], t[3]) for t in g}) == 1 for g in pieces)

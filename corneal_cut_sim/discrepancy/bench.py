@@ -48,12 +48,21 @@ def trial_plan(trials, seed=0, effects=None):
     return sorted(plan, key=lambda t: (t[0], -np.inf if t[3] is None else t[3], t[1]))
 
 
-def groups_of(plan):
-    """The plan split into its groups of one (hidden, magnitude), in order."""
+#: a group of one magnitude is split into tasks of at most this many trials (the null case's
+#: 20 trials share no data FE runs)
+GROUP_TRIALS = 5
+
+
+def groups_of(plan, most=None):
+    """The plan split into its groups of one (hidden, magnitude), in order; each split into
+    pieces of at most `most` trials if given."""
     out = {}
     for t in plan:
         out.setdefault((t[2], t[3]), []).append(t)
-    return list(out.values())
+    groups = list(out.values())
+    if most:
+        groups = [g[i:i + most] for g in groups for i in range(0, len(g), most)]
+    return groups
 
 
 def trial(sim, cfg, seed, e, k, hidden):
@@ -84,13 +93,26 @@ def _worker_start(threads):
     numba.set_num_threads(threads)
 
 
-def _group(cfg, seed, group):
-    """(rows, FE runs made) of one group of trials, in a worker process."""
+def row_line(row):
+    """One line of text of a bench row."""
+    return (f"{row['hidden']} trial {row['trial']}: named {row['named']}"
+            + (f", {row['value']:.4g}" if row["value"] is not None else "")
+            + (f" (true {row['true']:.4g})" if row["true"] is not None else "")
+            + f", {row['wall_s']:.1f} s")
+
+
+def _group(cfg, seed, group, log_rows):
+    """(rows, FE runs made) of one group of trials, in a worker process (each row printed as
+    it is done if log_rows)."""
+    from corneal_cut_sim import progress
     sim = _WORKER.get(repr(cfg))
     if sim is None:
         sim = _WORKER[repr(cfg)] = Simulator(cfg)
-    before = sim.runs
-    rows = [trial(sim, cfg, seed, e, k, hidden) for e, k, hidden, _m in group]
+    before, rows = sim.runs, []
+    for e, k, hidden, _m in group:
+        rows.append(trial(sim, cfg, seed, e, k, hidden))
+        if log_rows:
+            progress.write(row_line(rows[-1]))
     return rows, sim.runs - before
 
 
@@ -105,23 +127,15 @@ def run(cfg, trials=20, seed=0, effects=None, log=None, workers=1):
     on its seed and on FE runs, which are deterministic)."""
     effects = trial_effects() if effects is None else tuple(effects)
     plan = trial_plan(trials, seed, effects)
-    groups = groups_of(plan)
     rows, fe_runs = [], 0
     t_all = time.perf_counter()
 
-    def done(group_rows):
-        for row in group_rows:
-            rows.append(row)
-            if log:
-                log(f"{row['hidden']} trial {row['trial']}: named {row['named']}"
-                    + (f", {row['value']:.4g}" if row["value"] is not None else "")
-                    + (f" (true {row['true']:.4g})" if row["true"] is not None else "")
-                    + f", {row['wall_s']:.1f} s ({len(rows)}/{len(plan)})")
-
-    if workers <= 1:
+    if workers <= 1:  # the plan is in group order
         sim = Simulator(cfg)
-        for group in groups:
-            done([trial(sim, cfg, seed, e, k, hidden) for e, k, hidden, _m in group])
+        for e, k, hidden, _m in plan:
+            rows.append(trial(sim, cfg, seed, e, k, hidden))
+            if log:
+                log(row_line(rows[-1]) + f" ({len(rows)}/{len(plan)})")
         fe_runs = sim.runs
     else:
         import multiprocessing
@@ -129,11 +143,16 @@ def run(cfg, trials=20, seed=0, effects=None, log=None, workers=1):
         # spawned workers: a forked numba threading layer is not safe
         with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
                                  initializer=_worker_start, initargs=(1,)) as pool:
-            futures = [pool.submit(_group, cfg, seed, g) for g in groups]
+            # the largest tasks first (longest first: the last one to finish is a short one)
+            groups = sorted(groups_of(plan, GROUP_TRIALS), key=len, reverse=True)
+            futures = [pool.submit(_group, cfg, seed, g, log is not None) for g in groups]
             for fut in as_completed(futures):
                 group_rows, n = fut.result()
                 fe_runs += n
-                done(group_rows)
+                rows.extend(group_rows)
+                if log:
+                    log(f"group of {group_rows[0]['hidden']} at {group_rows[0]['true']} done "
+                        f"({len(rows)}/{len(plan)} trials)")
     order = {(h or NONE, k): i for i, (_e, k, h, _m) in enumerate(sorted(plan, key=lambda t: t[:2]))}
     rows.sort(key=lambda r: order[(r["hidden"], r["trial"])])
     confusion = {}

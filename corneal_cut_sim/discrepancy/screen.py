@@ -81,6 +81,8 @@ class Linearisation:
     d_force: list
     run_centre: list
     steps: dict
+    #: the parameters whose columns were differenced at the current centre
+    fresh: set = field(default_factory=set)
 
     @classmethod
     def build(cls, sim, cfg, runs, centre, fe_params):
@@ -98,13 +100,14 @@ class Linearisation:
             base_force.append(tr0.axial_force_n)
             d_force.append(np.column_stack(cols) if cols else np.zeros((len(tr0), 0)))
         return cls(dict(centre), list(fe_params), traces, base_force, d_force,
-                   [dict(centre) for _ in runs], steps)
+                   [dict(centre) for _ in runs], steps, set(fe_params))
 
     def copy(self):
         """A copy whose centre can move (chord steps) without moving this one's."""
         return Linearisation(dict(self.centre), list(self.fe_params), list(self.traces),
                              list(self.base_force), list(self.d_force),
-                             [dict(c) for c in self.run_centre], dict(self.steps))
+                             [dict(c) for c in self.run_centre], dict(self.steps),
+                             set(self.fresh))
 
 
 def step_of(p, centre):
@@ -276,6 +279,7 @@ class Problem:
         lin = self.lin
         lin.centre.update({p: v for p, v in fit.values.items()
                            if p in lin.centre or p in self.laws})
+        lin.fresh = set()
         for k, tr in enumerate(fit.checked["traces"]):
             rc = dict(lin.centre)
             rc[self.gc] = lin.centre[self.gc] * self._law_factor(k, lin.centre)
@@ -311,12 +315,15 @@ class Problem:
             miss = du - lin.d_force[k] @ dx
             lin.d_force[k] = lin.d_force[k] + np.outer(miss, dx / nn)
 
-    def relinearise(self, free):
-        """New finite differences about the centre for the FE parameters among `free` (the
-        other columns kept; a law of the toughness in the centre is in each run's centre G_c,
-        as :meth:`chord` puts it)."""
+    def stale(self, free):
+        """The FE parameters among `free` whose columns were not differenced at the centre."""
+        return [p for p in self.lin.fe_params if p in free and p not in self.lin.fresh]
+
+    def relinearise(self, fe):
+        """New finite differences about the centre for the FE parameters `fe` (the other
+        columns kept; a law of the toughness in the centre is in each run's centre G_c, as
+        :meth:`chord` puts it)."""
         old, centre = self.lin, dict(self.lin.centre)
-        fe = [p for p in old.fe_params if p in free]
         new = Linearisation.build(self.sim, self.cfg, self.runs, centre, fe)
         for k in range(len(self.runs)):
             cols = [new.d_force[k][:, fe.index(p)] if p in fe else old.d_force[k][:, i]
@@ -325,6 +332,7 @@ class Problem:
             new.run_centre[k][self.gc] = centre[self.gc] * self._law_factor(k, centre)
         new.fe_params = list(old.fe_params)
         new.steps = {p: new.steps.get(p, old.steps[p]) for p in old.fe_params}
+        new.fresh = old.fresh | set(fe)
         self.lin = new
 
     def centre_fit(self):
@@ -354,9 +362,10 @@ class Problem:
             else:
                 trust = 0.5 * step
             if (step if kept else trust) <= CHORD_STEPS:  # settled on these columns
-                if fresh:
+                stale = self.stale(free)
+                if fresh or not stale:
                     break
-                self.relinearise(free)  # new finite differences at the best: settled there too?
+                self.relinearise(stale)  # new finite differences at the best: settled there too?
                 fresh, trust = True, TRUST_STEPS
         if set(best.free) != set(free):  # no step kept: the start, with every free value
             values = dict(best.values)
