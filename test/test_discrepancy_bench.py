@@ -101,3 +101,6 @@ def test_plan_groups_the_trials_of_one_magnitude():
     pieces = bench.groups_of(plan, most=2)
     assert all(len(g) <= 2 for g in pieces) and sum(len(g) for g in pieces) == len(plan)
     assert all(len({(t[2], t[3]) for t in g}) == 1 for g in pieces)
+    tasks = bench.interleaved(pieces)
+    assert sorted(map(tuple, map(tuple, tasks))) == sorted(map(tuple, map(tuple, pieces)))
+    assert [g[0][2] for g in tasks[:3]] == [None, "friction", "load_cell_lag"]

@@ -65,6 +65,20 @@ def groups_of(plan, most=None):
     return groups
 
 
+def interleaved(groups):
+    """The tasks taken in turn from each row (the null case first, then the catalog effects
+    from the last), so that a benchmark cut short has covered every row about equally."""
+    rows = {}
+    for g in groups:
+        rows.setdefault(g[0][2], []).append(g)
+    order = sorted(rows, key=lambda h: (h is not None, -trial_effects().index(h)
+                                        if h in trial_effects() else 0))
+    out = []
+    while any(rows[h] for h in order):
+        out.extend(rows[h].pop(0) for h in order if rows[h])
+    return out
+
+
 def trial(sim, cfg, seed, e, k, hidden):
     """One seeded trial on the shared simulator: its bench row."""
     rng = np.random.default_rng([seed, k, e])
@@ -143,8 +157,7 @@ def run(cfg, trials=20, seed=0, effects=None, log=None, workers=1):
         # spawned workers: a forked numba threading layer is not safe
         with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
                                  initializer=_worker_start, initargs=(1,)) as pool:
-            # the largest tasks first (longest first: the last one to finish is a short one)
-            groups = sorted(groups_of(plan, GROUP_TRIALS), key=len, reverse=True)
+            groups = interleaved(groups_of(plan, GROUP_TRIALS))
             futures = [pool.submit(_group, cfg, seed, g, log is not None) for g in groups]
             for fut in as_completed(futures):
                 group_rows, n = fut.result()
