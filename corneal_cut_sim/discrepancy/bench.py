@@ -84,12 +84,13 @@ def trial(sim, cfg, seed, e, k, hidden):
     rng = np.random.default_rng([seed, k, e])
     magnitude = None if hidden is None else float(rng.choice(levels(hidden)))
     runs, _truths, true = twin_runs(sim, cfg.iop_pa, rng, hidden, magnitude=magnitude)
-    t0 = time.perf_counter()
+    t0, runs0 = time.perf_counter(), sim.runs
     _problem, result = analyse(runs, cfg, sim=sim)
     wall = time.perf_counter() - t0
     named = result["effect"]
     row = {"hidden": hidden or NONE, "trial": k, "true": true, "named": named,
-           "wall_s": wall, "value": None, "stderr": None, "recovered": None}
+           "wall_s": wall, "fe_runs": sim.runs - runs0, "value": None, "stderr": None,
+           "recovered": None}
     if hidden is not None and named == hidden:
         p = candidate(hidden).param
         v, sd = result["best_fit"].values[p], result["best_fit"].stderr[p]
@@ -112,7 +113,7 @@ def row_line(row):
     return (f"{row['hidden']} trial {row['trial']}: named {row['named']}"
             + (f", {row['value']:.4g}" if row["value"] is not None else "")
             + (f" (true {row['true']:.4g})" if row["true"] is not None else "")
-            + f", {row['wall_s']:.1f} s")
+            + f", {row['wall_s']:.1f} s, {row.get('fe_runs', 0)} FE runs")
 
 
 def _group(cfg, seed, group, log_rows):
@@ -131,7 +132,8 @@ def _group(cfg, seed, group, log_rows):
 
 
 def run(cfg, trials=20, seed=0, effects=None, log=None, workers=1):
-    """{'rows': [{hidden, trial, true, named, value, stderr, recovered, wall_s}], 'confusion':
+    """{'rows': [{hidden, trial, true, named, value, stderr, recovered, wall_s, fe_runs}],
+    'confusion':
     {hidden: {named: count}}, 'right': {hidden: fraction named right}, 'recovery': {hidden:
     fraction recovered}, 'false_discoveries': int, 'workflow_wall_s': median wall time of one
     analysis (s), 'workflow_wall_min_s', 'total_wall_s', 'fe_runs': int, 'trials': int,
