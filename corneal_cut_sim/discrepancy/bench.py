@@ -71,8 +71,8 @@ def interleaved(groups):
     rows = {}
     for g in groups:
         rows.setdefault(g[0][2], []).append(g)
-    order = sorted(rows, key=lambda h: (h is not None, -trial_effects().index(h)
-                                        if h in trial_effects() else 0))
+    names = trial_effects()
+    order = sorted(rows, key=lambda h: -names.index(h))  # None is the last name: first
     out = []
     while any(rows[h] for h in order):
         out.extend(rows[h].pop(0) for h in order if rows[h])

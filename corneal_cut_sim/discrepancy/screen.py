@@ -173,12 +173,7 @@ class Problem:
         """Force (n,) N predicted for run k at {Param: catalog value} (missing: the centre's)
         plus the offset (N)."""
         lin = self.lin
-        eff = dict(values)
-        eff[self.gc] = values.get(self.gc, lin.centre[self.gc]) * self._law_factor(k, values)
-        rc = lin.run_centre[k]
-        dx = np.array([(eff.get(p, lin.centre[p]) - rc[p]) / lin.steps[p]
-                       for p in lin.fe_params])
-        u = lin.base_force[k] + lin.d_force[k] @ dx
+        u = lin.base_force[k] + lin.d_force[k] @ self._dx(k, values)
         tau = values.get(self.lag, self.tau0) if self.lag is not None else self.tau0
         return self.observe(k, u, lin.traces[k], tau, offset)
 
