@@ -33,10 +33,15 @@ setup(
             'ros-jazzy-rclpy[fastrtps]>=7.1',
             'ros-jazzy-common-interfaces>=5.3',
         ],
+        # sweeps on an existing dask.distributed cluster (--scheduler)
+        'cluster': [
+            'distributed>=2024.1',
+        ],
         'test': [
             'pytest>=8',
             'pytest-timeout>=2.3',
             'pytest-xdist>=3.5',
+            'distributed>=2024.1',
         ],
     },
     zip_safe=False,

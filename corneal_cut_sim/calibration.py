@@ -22,6 +22,7 @@ the puncture falls on the jagged force of the cut), and the evaluation of least 
 kept. The exponents follow from the per-IOP values, k = ln(x_18 / x_15) / ln(18 / 15).
 Every evaluation is one run per IOP, with the IOP law off and that IOP's strengths, stopping
 0.3 mm past full width (the cutting force ends there); a run already made is never repeated.
+The runs of one evaluation are independent: they go to the sweep executor together.
 The result goes to config/calibration.yaml with its provenance; the scenario reads it back as
 one layer of its config (:func:`corneal_cut_sim.config.calibrated_strengths`).
 """
@@ -38,7 +39,8 @@ from corneal_cut_sim.paper import load_paper_targets
 from corneal_cut_sim.scenario.iop_law import PHYSICAL_ONLY, material_at_iop
 from corneal_cut_sim.units import condition_label, mm_s_to_m_s, mmhg_to_pa, pa_to_mmhg
 from corneal_cut_sim.analysis.features import FULL_WIDTH_M, features_of, window_mean_force
-from corneal_cut_sim.validation import run_grid
+from corneal_cut_sim.sweep.executor import SerialExecutor
+from corneal_cut_sim.sweep.insertion_runs import InsertionTask, run_insertion
 
 FIT_VELOCITY_M_S = mm_s_to_m_s(2.0)
 FIT_MARGIN_M = 0.3e-3  # travel past full width in the fit's runs
@@ -110,52 +112,65 @@ def puncture_features(trace, breach_time_s, full_width_at_m=FULL_WIDTH_M,
     return out
 
 
-def run_features(base_cfg, velocity_m_s, iop_pa, toughness_j_m2, strength_pa, progress=None,
-                 on_sample_factory=None):
-    """:func:`puncture_features` of one fit run, plus 'pqrst': features_of's dict (what validate
-    reads): base_cfg at (velocity m/s, iop Pa) with G_c = toughness_j_m2 and A = strength_pa as
-    given (the IOP law off), stopping FIT_MARGIN_M past full width. on_sample_factory(v, p):
-    as in validation.run_grid."""
+def fit_config(base_cfg, velocity_m_s, iop_pa, toughness_j_m2, strength_pa):
+    """The InsertionConfig of one fit run: base_cfg at (velocity m/s, iop Pa) with G_c =
+    toughness_j_m2 and A = strength_pa as given (the IOP law off), stopping FIT_MARGIN_M past
+    full width."""
     mat = replace(base_cfg.material, cutting_toughness_j_m2=float(toughness_j_m2),
                   failure_stress_pa=float(strength_pa),
                   **{k.split(".", 1)[1]: v for k, v in PHYSICAL_ONLY.items()})
     width = load_paper_targets()["r_insertion_m"]
-    cfg = replace(base_cfg, material=mat, travel_m=min(base_cfg.travel_m, width + FIT_MARGIN_M),
-                  hold_s=0.0)
-    cond, breach = (velocity_m_s, iop_pa), {}
-    trace = run_grid(cfg, [cond], progress=progress, breach_times=breach,
-                     on_sample_factory=on_sample_factory)[cond]
-    return {**puncture_features(trace, breach[cond], width),
-            "pqrst": features_of(trace, width)}
+    return replace(base_cfg, velocity_m_s=velocity_m_s, iop_pa=iop_pa, material=mat,
+                   travel_m=min(base_cfg.travel_m, width + FIT_MARGIN_M), hold_s=0.0)
+
+
+def run_features(base_cfg, velocity_m_s, iop_pa, toughness_j_m2, strength_pa, record=None,
+                 progress=False):
+    """(features, sweep InsertionResult) of one fit run (:func:`fit_config`): the features are
+    :func:`puncture_features` plus 'pqrst': features_of's dict (what validate reads). record:
+    the run's recording.RunRecordings spec or None; progress: a per-sample bar."""
+    width = load_paper_targets()["r_insertion_m"]
+    res = run_insertion(InsertionTask(
+        fit_config(base_cfg, velocity_m_s, iop_pa, toughness_j_m2, strength_pa), record,
+        progress, desc=record.name if record is not None else "fit run"))
+    return ({**puncture_features(res.trace, res.breach_time_s, width),
+             "pqrst": features_of(res.trace, width)}, res)
+
+
+def _fit_task(args):
+    """A fit run as a sweep task: args of :func:`run_features`."""
+    return run_features(*args)
 
 
 class _Runs:
-    """The fit's runs, each made once: features by (condition, G_c, A). Each new run gets a
-    recording named by stage and evaluation if recordings (a recording.RunRecordings) is
-    given."""
+    """The fit's runs, each made once: features by (condition, G_c, A). The new runs of one
+    evaluation (one per condition) are one sweep on the executor; each gets a recording named
+    by stage and evaluation if recordings (a recording.RunRecordings) is given."""
 
-    def __init__(self, base_cfg, conditions, progress, recordings):
+    def __init__(self, base_cfg, conditions, executor, recordings):
         self.base, self.conditions = base_cfg, conditions
-        self.progress, self.recordings, self.made = progress, recordings, {}
+        self.executor, self.recordings, self.made = executor, recordings, {}
 
     def __call__(self, name, toughness, strength):
-        out = []
-        for (v, p, _), g, a in zip(self.conditions, toughness, strength):
-            key = (v, p, float(g), float(a))
-            if key not in self.made:
-                self.made[key] = run_features(self.base, v, p, g, a, self.progress,
-                                              self._factory(name))
-            out.append(self.made[key])
-        return out
+        keys = [(v, p, float(g), float(a))
+                for (v, p, _), g, a in zip(self.conditions, toughness, strength)]
+        new = [k for k in dict.fromkeys(keys) if k not in self.made]
+        tasks = [(self.base, *k, self._spec(name, k), self.executor.in_process) for k in new]
 
-    def _factory(self, name):
+        def done(i, out):
+            features, res = out
+            if self.recordings is not None:
+                self.recordings.store(tasks[i][5], res)
+            self.made[new[i]] = features
+        self.executor.map(_fit_task, tasks, desc=f"calibrate {name}", on_result=done)
+        return [self.made[k] for k in keys]
+
+    def _spec(self, name, key):
         if self.recordings is None:
             return None
-
-        def factory(v, p):
-            label = f"{name}_{condition_label(v, p)}"
-            return self.recordings.recorder(label, title=label, iop_pa=p).on_sample
-        return factory
+        v, p = key[:2]
+        return self.recordings.spec(f"{name}_{condition_label(v, p)}", iop_pa=p,
+                                    direct=self.executor.in_process)
 
 
 def _next_point(us, rs, u_first, log_space, tol_n, xtol):
@@ -221,7 +236,7 @@ def _exponent(values, iops):
 
 
 def calibrate(base_cfg, max_evaluations=6, tol_n=FORCE_TOL_N, xtol=STRENGTH_TOL,
-              progress=None, log=None, recordings=None):
+              log=None, recordings=None, executor=None):
     """Fit G_c per IOP on the paper's cutting forces (stage 1), then A per IOP on
     :func:`peak_targets` (stage 2), each by :func:`_solve_each` in at most max_evaluations
     evaluations, from base_cfg's strengths at each IOP; then the IOP law through them.
@@ -232,12 +247,13 @@ def calibrate(base_cfg, max_evaluations=6, tol_n=FORCE_TOL_N, xtol=STRENGTH_TOL,
     'peak_target_n', 'pqrst' (features_of's dict)}] of the final runs, 'evaluations': [(G_c list, residuals list)],
     'peak_evaluations': [(A list, residuals list)], 'conditions', 'converged'}.
     recordings: a recording.RunRecordings that gets one recording per run made, named by stage
-    and evaluation."""
+    and evaluation; executor: the sweep executor of each evaluation's runs (default: this
+    process)."""
     conds = fit_conditions()
     iops = [p for _, p, _ in conds]
     paper_f = np.array([f for _, _, f in conds])
     start = [material_at_iop(base_cfg.material, p) for p in iops]
-    runs = _Runs(base_cfg, conds, progress, recordings)
+    runs = _Runs(base_cfg, conds, executor or SerialExecutor(), recordings)
     rate = cut_area_rate_m(base_cfg)
     a0 = np.array([m.failure_stress_pa for m in start])
 

@@ -50,10 +50,19 @@ def cmd_bench(args):
         return 0
     if args.discrepancy:  # the workflow's confusion matrix over seeded twin trials
         from corneal_cut_sim.discrepancy import bench as dbench
-        r = dbench.run(_scenario_config(args), trials=args.trials, log=progress.write,
-                       workers=args.workers)
+        with _executor(args) as executor:
+            r = dbench.run(_scenario_config(args), trials=args.trials, log=progress.write,
+                           executor=executor)
         print(json.dumps({"discrepancy": r}, indent=2, default=str) if args.json
               else dbench.format_report(r))
+        return 0
+    if args.sweep:  # the sweep executor's speed-up and overhead per task
+        from corneal_cut_sim.bench import scenario_config
+        from corneal_cut_sim.sweep import bench as sweep_bench
+        from corneal_cut_sim.units import mm_to_m
+        r = sweep_bench.run(scenario_config(args.mesh, half=True,
+                                            travel_m=mm_to_m(args.sweep_travel_mm)))
+        print(json.dumps({"sweep": r}, indent=2) if args.json else sweep_bench.format_report(r))
         return 0
     if args.node:  # the node over DDS instead of the element table
         r = bench.node_replay(args.bag, rate=args.rate, fast=args.fast,
@@ -145,13 +154,13 @@ def _scenario_config(args, overrides=None):
 
 def cmd_validate(args):
     import os
-    from corneal_cut_sim import outputs, progress
+    from corneal_cut_sim import outputs
     from corneal_cut_sim import validation as V
     from corneal_cut_sim.figures import plot_validation
     from corneal_cut_sim.recording import claim_cli_output
     from corneal_cut_sim.scenario.trace import write_csv
     from corneal_cut_sim.scenario.iop_law import PHYSICAL_ONLY, iop_law_words
-    from corneal_cut_sim.units import condition_label, mmhg_to_pa, pa_to_mmhg
+    from corneal_cut_sim.units import mmhg_to_pa, pa_to_mmhg
     cfg = _scenario_config(args, PHYSICAL_ONLY if args.physical_only else None)
     conditions = V.grid(tuple(args.velocities_mm_s), tuple(args.iops_mmhg))
     for v, p in conditions:
@@ -160,41 +169,33 @@ def cmd_validate(args):
     recordings = _run_recordings(args)  # rerun missing: stop here
     outputs.claim_folder(args.out, "--out")
     claim_cli_output(args, per_run=True)
-    try:
-        per_run = sum(cfg.sample_counts()) + 1
-        bar = progress.bar(len(conditions) * per_run, "validate", unit="sample")
-        breach = {}
-        try:
-            results = V.run_grid(cfg, conditions, progress=bar.update, breach_times=breach,
-                                 on_sample_factory=recordings and recordings.factory)
-        finally:
-            bar.close()
-        checks, check_runs = [], {}
+
+    def write_run(name):  # each run's CSV as soon as it is done: an interrupt keeps them
+        def write(_key, trace):
+            with outputs.writing(args.out):
+                write_csv(os.path.join(args.out, f"{name(_key)}.csv"), trace)
+        return write
+    breach = {}
+    with _executor(args) as executor:
+        results = V.run_grid(cfg, conditions, breach_times=breach, executor=executor,
+                             recordings=recordings,
+                             on_run=write_run(lambda c: V.run_name(*c)))
+        checks = []
         if args.checks:
-            bar = progress.bar(4 * per_run, "checks", unit="sample")
-            try:
-                checks, check_runs = V.sensitivity_checks(cfg, progress=bar.update)
-            finally:
-                bar.close()
-        with outputs.writing(args.out):
-            for (v, p), trace in results.items():
-                write_csv(os.path.join(args.out, f"run_{condition_label(v, p)}.csv"), trace)
-            for name, trace in check_runs.items():
-                write_csv(os.path.join(args.out, f"check_{name}.csv"), trace)
-            table, feats = V.compare(results, breach_times=breach)
-            table += checks
-            header = (f"Mesh `{cfg.mesh}`{' (half model)' if cfg.half else ''}, failure stress "
-                      f"A = {cfg.material.failure_stress_pa / 1e6:.4g} MPa, cutting toughness "
-                      f"G_c = {cfg.material.cutting_toughness_j_m2:.4g} J/m^2, "
-                      f"{iop_law_words(cfg.material)}, mass scaling "
-                      f"{cfg.mass_scale_factor:g}, {len(results)} runs.")
-            V.write_outputs(args.out, table, feats, header)
-            for absc in ("insertion", "time"):
-                plot_validation(results, os.path.join(args.out, f"validation_{absc}.png"),
-                                title=f"keratome insertion, {cfg.mesh} mesh", abscissa=absc)
-    finally:
-        if recordings is not None:
-            recordings.close()  # what was recorded up to a failure is kept
+            checks, _runs = V.sensitivity_checks(cfg, executor=executor,
+                                                 on_run=write_run(lambda k: f"check_{k}"))
+    with outputs.writing(args.out):
+        table, feats = V.compare(results, breach_times=breach)
+        table += checks
+        header = (f"Mesh `{cfg.mesh}`{' (half model)' if cfg.half else ''}, failure stress "
+                  f"A = {cfg.material.failure_stress_pa / 1e6:.4g} MPa, cutting toughness "
+                  f"G_c = {cfg.material.cutting_toughness_j_m2:.4g} J/m^2, "
+                  f"{iop_law_words(cfg.material)}, mass scaling "
+                  f"{cfg.mass_scale_factor:g}, {len(results)} runs.")
+        V.write_outputs(args.out, table, feats, header)
+        for absc in ("insertion", "time"):
+            plot_validation(results, os.path.join(args.out, f"validation_{absc}.png"),
+                            title=f"keratome insertion, {cfg.mesh} mesh", abscissa=absc)
     print(header)
     print(V.format_table(table))
     print(f"wrote {args.out}/validation.md, validation.json, validation_insertion.png, "
@@ -204,6 +205,23 @@ def cmd_validate(args):
     if recordings is not None:
         recordings.finish()  # last: a failed recording loses no other output
     return 0
+
+
+def _executor(args):
+    """The sweep executor of --workers / --scheduler (sweep.executor.make_executor)."""
+    from corneal_cut_sim.sweep.executor import make_executor
+    return make_executor(args.workers, args.scheduler)
+
+
+def add_sweep_args(parser, what="runs"):
+    """--workers and --scheduler: where a command's independent runs go."""
+    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+                        help=f"local worker processes for the {what} (1: in this process, "
+                             "with a progress bar per run); numba threads per worker: the "
+                             "cores over the workers")
+    parser.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                        help=f"run the {what} on this existing dask.distributed cluster "
+                             "instead (its workers need this package installed)")
 
 
 def _run_recordings(args):
@@ -229,15 +247,11 @@ def cmd_calibrate(args):
     else:  # the bundled calibration, refitted in place (the one output that is replaced)
         out = outputs.claim_file(os.path.join(config_dir(), CALIBRATION_FILE), replace=True)
     claim_cli_output(args, per_run=True)
-    try:
-        with progress.stage("calibrate: G_c, then A (one insertion per IOP per evaluation)"):
-            result = calibrate(cfg, max_evaluations=args.max_evaluations, log=progress.write,
-                               recordings=recordings)
-        with outputs.writing(out):
-            path = write_calibration(result, cfg.mesh, os.fspath(out))
-    finally:
-        if recordings is not None:
-            recordings.close()  # what was recorded up to a failure is kept
+    with _executor(args) as executor:  # a bar per evaluation: one insertion per IOP
+        result = calibrate(cfg, max_evaluations=args.max_evaluations, log=progress.write,
+                           recordings=recordings, executor=executor)
+    with outputs.writing(out):
+        path = write_calibration(result, cfg.mesh, os.fspath(out))
     print(f"G_c = {result['cutting_toughness_j_m2']:.4g} J/m^2 (rms cutting-force error "
           f"{result['rms_error_n']:.4f} N), A = {result['failure_stress_pa'] / 1e6:.4f} MPa "
           f"(rms peak error {result['rms_peak_error_n']:.4f} N) at "
@@ -268,11 +282,13 @@ def cmd_discrepancy(args):
     else:
         inputs.check_features(features)
     outputs.claim_folder(args.out, "--out")
-    with outputs.writing(args.out):
+    with _executor(args) as executor, outputs.writing(args.out):
         if runs:
-            rep = workflow.run_to_folder(runs, cfg, args.out, log=progress.write)
+            rep = workflow.run_to_folder(runs, cfg, args.out, log=progress.write,
+                                         executor=executor)
         else:
-            rep = workflow.features_to_folder(features, cfg, args.out, log=progress.write)
+            rep = workflow.features_to_folder(features, cfg, args.out, log=progress.write,
+                                              executor=executor)
     b = rep["best_candidate"]
     best = "" if b is None else f" (best candidate {b['name']} = {b['value']:.4g} {b['unit']})"
     rms = "" if rep["rms_before_n"]["overall"] is None else (
@@ -350,9 +366,14 @@ def build_parser():
                         "and the total")
     b.add_argument("--trials", type=int, default=20,
                    help="for --discrepancy: seeded trials per hidden effect")
-    b.add_argument("--workers", type=int, default=os.cpu_count() or 1,
-                   help="for --discrepancy: local worker processes, one numba thread each "
-                        "(default: the CPU count)")
+    add_sweep_args(b, "--discrepancy trials")
+    b.add_argument("--sweep", action="store_true",
+                   help="instead: the sweep executor on this machine: four short insertions "
+                        "(1, 2 mm/s x 15, 18 mmHg, half model, --mesh) in this process, in 1 "
+                        "and in 2 worker processes (the speed-up), and the overhead per task "
+                        "(local processes, a dask LocalCluster)")
+    b.add_argument("--sweep-travel-mm", type=float, default=1.0,
+                   help="for --sweep: the cut of each insertion (mm)")
     b.add_argument("--config", default=None, help="for --discrepancy: " + SCENARIO_CONFIG_HELP)
     b.add_argument("--node", action="store_true",
                    help="instead: replay the 2 mm/s fixture through the node over DDS at real "
@@ -408,6 +429,7 @@ def build_parser():
                     help="also: mass scaling halved, damping halved and the refined mesh at 2 "
                          "mm/s, 15 mmHg")
     add_rerun_args(va, per_run=True)
+    add_sweep_args(va, "grid's runs (and the checks')")
     va.set_defaults(func=cmd_validate)
     ca = sub.add_parser("calibrate",
                         help="fit the cutting toughness, A and the IOP law on the paper's "
@@ -427,6 +449,7 @@ def build_parser():
     ca.add_argument("--max-evaluations", type=int, default=8,
                     help="model evaluations per stage (G_c, A; 2 runs each)")
     add_rerun_args(ca, per_run=True)
+    add_sweep_args(ca, "runs of each evaluation (one per IOP)")
     ca.set_defaults(func=cmd_calibrate)
     di = sub.add_parser("discrepancy",
                         help="name the effect missing from the model on measured insertions",
@@ -455,6 +478,7 @@ def build_parser():
     mesh_option(di)
     di.add_argument("--config", default=None, help=SCENARIO_CONFIG_HELP)
     di.add_argument("--out", required=True, help="output folder (new or empty)")
+    add_sweep_args(di, "FE runs that are independent (finite differences, checks)")
     di.set_defaults(func=cmd_discrepancy)
     n = sub.add_parser("node", help="run the rclpy cutting node (same as the cutting_node script)",
                        description="The rclpy cutting node: keratome poses in, tissue wrenches, "

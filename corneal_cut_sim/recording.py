@@ -44,7 +44,7 @@ import numpy as np
 
 from corneal_cut_sim import colour_scale
 from corneal_cut_sim.errors import CornealCutSimError
-from corneal_cut_sim.units import condition_label, pa_to_mmhg
+from corneal_cut_sim.units import pa_to_mmhg
 
 log = logging.getLogger(__name__)
 
@@ -604,14 +604,14 @@ def finish_recording(rec):
 
 
 class RunRecordings:
-    """One recording per model run for a command that runs several (``validate``): target is a
-    folder (made if missing; ``<folder>/<name>.rrd`` per run) or ``FILE.rrd`` (``FILE_<name>.rrd``
-    beside it), each with its own recording id, so ``rerun <folder>/*.rrd`` opens them side by
-    side under the same blueprint (target None and spawn: the viewer only). :meth:`factory`
-    gives ``Insertion.run`` its ``on_sample`` hook for a run (closing the previous run's
-    recording first); :meth:`close` closes the last one (in a ``finally``: a failed run keeps
-    what was recorded) and :meth:`finish` closes it and raises RecordingError if any recording
-    failed. Raises RecordingError (rerun missing, bad rate) when made, before any run."""
+    """One recording per model run for a command that runs several (``validate``,
+    ``calibrate``): target is a folder (made if missing; ``<folder>/<name>.rrd`` per run) or
+    ``FILE.rrd`` (``FILE_<name>.rrd`` beside it), each with its own recording id, so ``rerun
+    <folder>/*.rrd`` opens them side by side under the same blueprint (target None and spawn:
+    the viewer only). :meth:`spec` describes a run's recording for its task
+    (sweep.insertion_runs); :meth:`store` writes what the run sent back, in this process;
+    :meth:`finish` raises RecordingError if any recording failed. Raises RecordingError (rerun
+    missing, bad rate) when made, before any run."""
 
     def __init__(self, target, spawn=False, mesh_rate_hz=DEFAULT_MESH_RATE_HZ, stream=None):
         import_rerun()
@@ -622,9 +622,8 @@ class RunRecordings:
         self.target = None if target is None else os.fspath(target)
         self.spawn, self.mesh_rate_hz = spawn, mesh_rate_hz
         self.stream = stream
-        self.recorders = []
+        self.written = []      #: paths written
         self.errors = []       #: why each failed recording failed (str)
-        self._last_open = False
 
     def path_for(self, name):
         if self.target is None:  # spawn only
@@ -633,44 +632,53 @@ class RunRecordings:
             return self.target[:-len(".rrd")] + f"_{name}.rrd"
         return os.path.join(self.target, f"{name}.rrd")
 
-    def close(self):
-        """Close the last recording (idempotent); a failure is kept for :meth:`finish`."""
-        if not self._last_open:
-            return
-        self._last_open = False
-        rec = self.recorders[-1]
-        error = rec.close()
-        if error:
-            self.errors.append(error)
-        else:
-            _wrote(rec)
-
-    def recorder(self, name, title="", iop_pa=None):
-        """A new :class:`Recorder` for the run called name (after closing the previous one)."""
-        self.close()
+    def spec(self, name, title="", iop_pa=None, direct=True):
+        """The sweep.insertion_runs.RecordSpec of the run called name. direct: the run is made
+        in this process and writes its file itself (a failed run keeps its samples so far);
+        else the worker sends the recording back for :meth:`store`."""
+        from corneal_cut_sim.sweep.insertion_runs import RecordSpec
         path = self.path_for(name)
         if path is not None and not self.target.endswith(".rrd"):
             try:
                 os.makedirs(self.target, exist_ok=True)
             except OSError:
-                pass  # the Recorder reports the unwritable path
-        rec = Recorder(path, spawn=self.spawn, mesh_rate_hz=self.mesh_rate_hz, title=title,
-                       iop_pa=iop_pa, recording_id=f"{APPLICATION_ID}/{name}")
-        for w in rec.warnings:
-            print(f"warning: {w}", file=self.stream or sys.stderr)
-        self.recorders.append(rec)
-        self._last_open = True
-        return rec
+                pass  # the Recorder or store() reports the unwritable path
+        return RecordSpec(name, title=title or name, iop_pa=iop_pa,
+                          mesh_rate_hz=self.mesh_rate_hz, path=path if direct else None,
+                          file=path is not None, spawn=self.spawn)
 
-    def factory(self, velocity_m_s, iop_pa):
-        """on_sample hook for the run at (velocity m/s, IOP Pa): named as validate's CSVs."""
-        name = f"run_{condition_label(velocity_m_s, iop_pa)}"
-        return self.recorder(name, title=name, iop_pa=iop_pa).on_sample
+    def store(self, spec, result):
+        """Write a finished run's recording (an InsertionResult of the task given `spec`):
+        its bytes, atomically, unless the run wrote its file directly; keep any failure for
+        :meth:`finish`."""
+        for w in result.warnings:
+            print(f"warning: {w}", file=self.stream or sys.stderr)
+        if result.recording_error:
+            self.errors.append(result.recording_error)
+            return
+        path = self.path_for(spec.name)
+        if path is None:
+            return
+        if spec.path is None:
+            tmp = None
+            try:
+                tmp, _ = _temp_path(path)
+                with open(tmp, "wb") as fh:
+                    fh.write(result.rrd)
+                os.replace(tmp, path)
+            except OSError as exc:
+                if tmp is not None and os.path.exists(tmp):
+                    os.unlink(tmp)
+                self.errors.append(f"cannot write the rerun recording {path}: {exc}")
+                return
+        self.written.append(path)
+        size = os.path.getsize(path) / 1e6
+        print(f"wrote {path}: {result.samples} samples, {result.mesh_frames} mesh frames, "
+              f"{size:.2f} MB")
 
     def finish(self):
-        """Close the last recording; raise RecordingError naming the first failure (and how
-        many more failed) if any recording failed."""
-        self.close()
+        """Raise RecordingError naming the first failure (and how many more failed) if any
+        recording failed."""
         if self.errors:
             more = f" (and {len(self.errors) - 1} more recording(s) failed)" \
                 if len(self.errors) > 1 else ""

@@ -13,8 +13,10 @@ import numpy as np
 
 from corneal_cut_sim.analysis.features import cutting_start_m, features_of
 from corneal_cut_sim.paper import load_paper_targets, paper_reference
-from corneal_cut_sim.scenario.insertion import Insertion
-from corneal_cut_sim.units import mm_s_to_m_s, mmhg_to_pa, pa_to_mmhg
+from corneal_cut_sim.errors import InputError
+from corneal_cut_sim.sweep.executor import SerialExecutor
+from corneal_cut_sim.sweep.insertion_runs import InsertionTask, run_insertion
+from corneal_cut_sim.units import condition_label, mm_s_to_m_s, mmhg_to_pa, pa_to_mmhg
 
 GRID_MM_S = (1.0, 2.0)
 GRID_MMHG = (15.0, 16.0, 17.0, 18.0)
@@ -31,18 +33,49 @@ def grid(velocities_mm_s=GRID_MM_S, iops_mmhg=GRID_MMHG):
     return [(mm_s_to_m_s(v), mmhg_to_pa(p)) for v in velocities_mm_s for p in iops_mmhg]
 
 
-def run_grid(base_cfg, conditions, progress=None, breach_times=None, on_sample_factory=None):
-    """{(velocity m/s, iop Pa): Trace} for each condition, from base_cfg (InsertionConfig).
-    breach_times: a dict that receives each run's puncture time (s); on_sample_factory(v, p):
-    the ``Insertion.run`` on_sample hook for that run (rerun recordings), or None."""
-    out = {}
-    for v, p in conditions:
-        ins = Insertion(replace(base_cfg, velocity_m_s=v, iop_pa=p))
-        hook = on_sample_factory(v, p) if on_sample_factory is not None else None
-        out[(v, p)] = ins.run(progress=progress, on_sample=hook)
-        if breach_times is not None:
-            breach_times[(v, p)] = ins.breach_time_s
-    return out
+def run_name(velocity_m_s, iop_pa):
+    """The name of a grid run's outputs (CSV, recording): ``run_<condition>``."""
+    return f"run_{condition_label(velocity_m_s, iop_pa)}"
+
+
+def run_configs(base_cfg, configs, executor=None, recordings=None, names=None, on_run=None,
+                desc="runs"):
+    """[InsertionResult] of each InsertionConfig in configs, in order, through the sweep
+    executor (default: this process). recordings: a recording.RunRecordings that gets each
+    run's recording, named names[i]; on_run(i, InsertionResult) is called in this process as
+    each run is done (write its outputs there: an interrupted sweep keeps them)."""
+    executor = executor or SerialExecutor()
+    if recordings is not None and recordings.spawn and not executor.in_process \
+            and executor.kind == "dask":
+        raise InputError("--spawn streams to a viewer on this machine: not with --scheduler")
+    tasks = [InsertionTask(cfg, None if recordings is None else recordings.spec(
+        names[i], iop_pa=cfg.iop_pa, direct=executor.in_process),
+        progress=executor.in_process, desc=names[i] if names else desc)
+        for i, cfg in enumerate(configs)]
+
+    def done(i, res):
+        if recordings is not None:
+            recordings.store(tasks[i].record, res)
+        if on_run is not None:
+            on_run(i, res)
+    return executor.map(run_insertion, tasks, desc, on_result=done)
+
+
+def run_grid(base_cfg, conditions, breach_times=None, executor=None, recordings=None,
+             on_run=None, desc="validate"):
+    """{(velocity m/s, iop Pa): Trace} for each condition, from base_cfg (InsertionConfig),
+    through the sweep executor (default: this process). breach_times: a dict that receives
+    each run's puncture time (s); recordings: a recording.RunRecordings (one recording per
+    run, named :func:`run_name`); on_run((v, p), Trace) in this process as each run is done."""
+    conditions = list(conditions)
+    names = [run_name(v, p) for v, p in conditions]
+    results = run_configs(base_cfg, [replace(base_cfg, velocity_m_s=v, iop_pa=p)
+                                     for v, p in conditions], executor, recordings, names,
+                          None if on_run is None else
+                          (lambda i, res: on_run(conditions[i], res.trace)), desc)
+    if breach_times is not None:
+        breach_times.update({c: r.breach_time_s for c, r in zip(conditions, results)})
+    return {c: r.trace for c, r in zip(conditions, results)}
 
 
 def quasi_static_ratio(trace, t_from, t_before):
@@ -179,10 +212,11 @@ MESH_TOL = 0.05
 
 
 def sensitivity_checks(base_cfg, velocity_m_s=2e-3, iop_pa=None, refined_mesh="refined",
-                       progress=None):
+                       executor=None, on_run=None):
     """Table rows of the numerical checks at one condition (default 2 mm/s, 15 mmHg): the
     baseline, the same with half the mass scaling, with half the damping, and on the refined
-    mesh. Returns (rows list of dicts as in compare(),
+    mesh, as one sweep (executor: as in :func:`run_configs`; on_run(name, Trace) as each run is
+    done). Returns (rows list of dicts as in compare(),
     {'baseline'|'mass_halved'|'damping_halved'|'refined': Trace})."""
     iop_pa = mmhg_to_pa(15.0) if iop_pa is None else iop_pa
     base = replace(base_cfg, velocity_m_s=velocity_m_s, iop_pa=iop_pa)
@@ -190,7 +224,11 @@ def sensitivity_checks(base_cfg, velocity_m_s=2e-3, iop_pa=None, refined_mesh="r
                 "mass_halved": replace(base, mass_scale_factor=0.5 * base.mass_scale_factor),
                 "damping_halved": replace(base, damping_1_s=0.5 * base.damping_1_s),
                 "refined": replace(base, mesh=refined_mesh)}
-    runs = {k: Insertion(c).run(progress=progress) for k, c in variants.items()}
+    names = list(variants)
+    done = None if on_run is None else (lambda i, res: on_run(names[i], res.trace))
+    runs = {k: r.trace for k, r in zip(names, run_configs(
+        base_cfg, list(variants.values()), executor, names=[f"check_{k}" for k in names],
+        on_run=done, desc="checks"))}
     feats = {k: features_of(r) for k, r in runs.items()}
     cond = f"{velocity_m_s * 1e3:g} mm/s, {pa_to_mmhg(iop_pa):g} mmHg"
     out = []

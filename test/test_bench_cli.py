@@ -40,3 +40,13 @@ def test_bench_haptic_json_structure(capsys, tmp_path):
     assert f["rms_n"] >= 0 and f["exact_real_time_factor"] > 0
     assert d["poses"] == 51 and d["answered"] + d["unanswered"] == 51 and d["answered"] > 0
     assert png.stat().st_size > 1000
+
+
+def test_bench_sweep_json_structure(capsys):
+    """bench --sweep on tiny insertions: every executor gives the serial bits, the speed-up and
+    the overhead per task are measured (positive; never asserted against a goal)."""
+    assert main(["bench", "--sweep", "--json", "--sweep-travel-mm", "0.1"]) == 0
+    r = json.loads(capsys.readouterr().out)["sweep"]
+    assert r["runs"] == 4 and r["same_results"] is True
+    assert r["speedup_1_to_2"] > 0 and r["overhead_s"]["local processes"] > 0
+    assert set(r["workers"]) == {"1", "2"} and r["workers"]["2"]["threads"] >= 1

@@ -255,7 +255,7 @@ def test_calibrate_writes_a_new_out_and_its_log(tmp_path, capsys, monkeypatch):
     import yaml
     from corneal_cut_sim import calibration
 
-    def fit(cfg, max_evaluations, log, recordings):
+    def fit(cfg, max_evaluations, log, recordings, executor):
         log("A = 1.0000 MPa: residuals [0.0] N")
         return {"failure_stress_pa": 1.5e6, "cutting_toughness_j_m2": 250.0, "rms_peak_error_n": 0.01,
                 "rms_error_n": 0.02, "conditions": [(2e-3, 2000.0, 0.1)],

@@ -39,6 +39,9 @@ class StandIn:
         self.runs = 0
         self.cache = {}
 
+    def prefetch(self, requests):
+        """Nothing to make ahead: a closed-form curve is made when asked for."""
+
     def run(self, velocity_m_s, iop_pa, overrides=None):
         cfg = self.real.config(velocity_m_s, iop_pa, overrides)
         mat = material_at_speed(material_at_iop(cfg.material, iop_pa), velocity_m_s)
@@ -218,7 +221,7 @@ def test_paper_runs_end_to_end_and_writes_the_report(cfg, tmp_path, monkeypatch,
     the fitted G_c."""
     sims = []
 
-    def stand_in(c, progress=None):
+    def stand_in(c, progress=None, executor=None):
         sims.append(StandIn(c))
         return sims[-1]
 
@@ -257,7 +260,7 @@ def test_model_yaml_of_a_named_speed_law_is_the_node_scenario(cfg, tmp_path, mon
     from corneal_cut_sim.errors import ConfigError
     from corneal_cut_sim.node import session_config
     sim = StandIn(cfg)
-    monkeypatch.setattr(workflow, "Simulator", lambda c, progress=None: sim)
+    monkeypatch.setattr(workflow, "Simulator", lambda c, progress=None, executor=None: sim)
     shape = FeatureProblem(_grid(cfg), sim, cfg)
     table = _table(shape, {candidate("toughness_rate").param: 0.15})
     out = tmp_path / "out"

@@ -29,6 +29,9 @@ class Puncture:
         self.base = self.real.base
         self.runs, self.cache, self.seen = 0, {}, []
 
+    def prefetch(self, requests):
+        """Nothing to make ahead: a closed-form curve is made when asked for."""
+
     def trace(self, velocity_m_s, iop_pa, overrides=None):
         cfg = self.real.config(velocity_m_s, iop_pa, overrides)
         mat = cfg.material

@@ -70,15 +70,18 @@ class StandIn:
     def excess(self, a, p):
         return 0.04 * (a / 0.5e6) ** 0.9 * (p / mmhg_to_pa(15.0)) ** 0.5
 
-    def __call__(self, base_cfg, v, p, g, a, progress=None, on_sample_factory=None):
-        if on_sample_factory is not None:
-            assert callable(on_sample_factory(v, p))  # each run opens its recording
+    def __call__(self, base_cfg, v, p, g, a, record=None, progress=False):
+        from corneal_cut_sim.sweep.insertion_runs import InsertionResult
         self.runs.append((p, g, a))
         f = 1.04 * self.c * g + self.elastic(p)
         q = 0.95 * f
         peak = q + self.excess(a, p)
-        return {"cutting_force_n": f, "q_force_n": q, "peak_force_n": peak,
-                "drop_fraction": 1.0 - q / peak}
+        res = InsertionResult(None, float("nan"))
+        if record is not None:  # each run sends its (here empty) recording back
+            assert record.path is not None  # in this process: the file directly
+            open(record.path, "wb").close()
+        return ({"cutting_force_n": f, "q_force_n": q, "peak_force_n": peak,
+                 "drop_fraction": 1.0 - q / peak}, res)
 
     def truth(self, conds):
         """(G_c, A) per condition that meet the paper exactly, solved in closed form here."""

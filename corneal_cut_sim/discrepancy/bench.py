@@ -6,9 +6,10 @@ Which effects are hidden: every catalog candidate the twin can hide (:func:`tria
 the names in both catalog.NAMES and twin.HIDDEN, in catalog order), then the null case; a new
 catalog entry with a twin entry joins by itself. Trials that share a hidden magnitude share its
 simulations: each trial's magnitude is one of :data:`LEVELS` evenly spaced levels of the twin's
-range (seeded pick), and one simulator (its FE runs cached) serves every trial; a hidden lag
-or nothing hidden needs no FE run for the data (the sensor is applied to the ideal run). The
-groups of one magnitude can run in several local processes (``workers``), with the same rows."""
+range (seeded pick), and one simulator per worker (its FE runs cached) serves every trial it
+runs; a hidden lag or nothing hidden needs no FE run for the data (the sensor is applied to the
+ideal run). The groups of one magnitude are the tasks of one sweep (sweep.executor): in this
+process, local processes or a dask cluster, with the same rows."""
 import time
 
 import numpy as np
@@ -103,11 +104,6 @@ def trial(sim, cfg, seed, e, k, hidden):
 _WORKER = {}
 
 
-def _worker_start(threads):
-    import numba
-    numba.set_num_threads(threads)
-
-
 def row_line(row):
     """One line of text of a bench row."""
     return (f"{row['hidden']} trial {row['trial']}: named {row['named']}"
@@ -116,10 +112,11 @@ def row_line(row):
             + f", {row['wall_s']:.1f} s, {row.get('fe_runs', 0)} FE runs")
 
 
-def _group(cfg, seed, group, log_rows):
-    """(rows, FE runs made) of one group of trials, in a worker process (each row printed as
-    it is done if log_rows)."""
+def _group(task):
+    """(rows, FE runs made) of one group of trials (cfg, seed, group, log_rows) on the
+    worker's cached simulator; each row printed as it is done if log_rows."""
     from corneal_cut_sim import progress
+    cfg, seed, group, log_rows = task
     sim = _WORKER.get(repr(cfg))
     if sim is None:
         sim = _WORKER[repr(cfg)] = Simulator(cfg)
@@ -131,43 +128,43 @@ def _group(cfg, seed, group, log_rows):
     return rows, sim.runs - before
 
 
-def run(cfg, trials=20, seed=0, effects=None, log=None, workers=1):
+def run(cfg, trials=20, seed=0, effects=None, log=None, executor=None):
     """{'rows': [{hidden, trial, true, named, value, stderr, recovered, wall_s, fe_runs}],
     'confusion':
     {hidden: {named: count}}, 'right': {hidden: fraction named right}, 'recovery': {hidden:
     fraction recovered}, 'false_discoveries': int, 'workflow_wall_s': median wall time of one
     analysis (s), 'workflow_wall_min_s', 'total_wall_s', 'fe_runs': int, 'trials': int,
-    'workers': int}. effects: the hidden effects (default :func:`trial_effects`). workers > 1:
-    the groups of one magnitude go to that many local processes, each with one numba thread
-    and its own simulator (the rows are the same as in one process: each trial depends only
-    on its seed and on FE runs, which are deterministic)."""
+    'workers': int, 'executor': str}. effects: the hidden effects (default
+    :func:`trial_effects`). The groups of one magnitude (at most :data:`GROUP_TRIALS` trials
+    each, rows taken in turn) are the sweep's tasks on `executor` (default: this process);
+    each worker keeps one simulator, so a worker's later groups reuse its FE runs. The rows do
+    not depend on where a group runs: a trial depends only on its seed and on FE runs, which
+    are deterministic."""
+    from corneal_cut_sim.sweep.executor import SerialExecutor
+    executor = executor or SerialExecutor()
     effects = trial_effects() if effects is None else tuple(effects)
     plan = trial_plan(trials, seed, effects)
-    rows, fe_runs = [], 0
+    rows, fe_runs = [], [0]
     t_all = time.perf_counter()
+    # rows printed where the trial runs, except on a cluster (the group's rows when it is back)
+    remote = executor.kind == "dask"
+    tasks = [(cfg, seed, g, log is not None and not remote)
+             for g in interleaved(groups_of(plan, GROUP_TRIALS))]
 
-    if workers <= 1:  # the plan is in group order
-        sim = Simulator(cfg)
-        for e, k, hidden, _m in plan:
-            rows.append(trial(sim, cfg, seed, e, k, hidden))
-            if log:
-                log(row_line(rows[-1]) + f" ({len(rows)}/{len(plan)})")
-        fe_runs = sim.runs
-    else:
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor, as_completed
-        # spawned workers: a forked numba threading layer is not safe
-        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
-                                 initializer=_worker_start, initargs=(1,)) as pool:
-            groups = interleaved(groups_of(plan, GROUP_TRIALS))
-            futures = [pool.submit(_group, cfg, seed, g, log is not None) for g in groups]
-            for fut in as_completed(futures):
-                group_rows, n = fut.result()
-                fe_runs += n
-                rows.extend(group_rows)
-                if log:
-                    log(f"group of {group_rows[0]['hidden']} at {group_rows[0]['true']} done "
-                        f"({len(rows)}/{len(plan)} trials)")
+    def done(_i, out):
+        group_rows, n = out
+        fe_runs[0] += n
+        rows.extend(group_rows)
+        if log:
+            for r in group_rows if remote else ():
+                log(row_line(r))
+            log(f"group of {group_rows[0]['hidden']} at {group_rows[0]['true']} done "
+                f"({len(rows)}/{len(plan)} trials)")
+    try:
+        executor.map(_group, tasks, desc="twin trials", on_result=done)
+    finally:
+        if executor.in_process:
+            _WORKER.clear()  # the simulator's FE runs are not kept past the benchmark here
     order = {(h or NONE, k): i for i, (_e, k, h, _m) in enumerate(sorted(plan, key=lambda t: t[:2]))}
     rows.sort(key=lambda r: order[(r["hidden"], r["trial"])])
     confusion = {}
@@ -184,8 +181,9 @@ def run(cfg, trials=20, seed=0, effects=None, log=None, workers=1):
             "false_discoveries": sum(1 for r in rows if r["hidden"] == NONE
                                      and r["named"] not in (NONE, UNEXPLAINED)),
             "workflow_wall_s": float(np.median(walls)), "workflow_wall_min_s": float(min(walls)),
-            "total_wall_s": time.perf_counter() - t_all, "fe_runs": fe_runs, "trials": trials,
-            "workers": workers, "mesh": cfg.mesh}
+            "total_wall_s": time.perf_counter() - t_all, "fe_runs": fe_runs[0],
+            "trials": trials, "workers": executor.workers, "executor": executor.describe(),
+            "mesh": cfg.mesh}
 
 
 def format_report(rep, full_trials=20):
@@ -208,7 +206,6 @@ def format_report(rep, full_trials=20):
     lines.append(f"one workflow run: {rep['workflow_wall_s']:.1f} s median, "
                  f"{rep['workflow_wall_min_s']:.1f} s min; {rep['fe_runs']} FE runs in all")
     per_trial = rep["total_wall_s"] / max(len(rep["rows"]), 1)
-    lines.append(f"benchmark: {rep['total_wall_s']:.0f} s in {rep.get('workers', 1)} "
-                 f"process(es); at {full_trials} trials per row about "
+    lines.append(f"benchmark: {rep['total_wall_s']:.0f} s on {rep.get('executor', 'one process')}; at {full_trials} trials per row about "
                  f"{per_trial * full_trials * len(rep['confusion']) / 60:.0f} min or less")
     return "\n".join(lines)

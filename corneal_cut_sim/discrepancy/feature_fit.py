@@ -101,9 +101,18 @@ class FeatureProblem:
     def runs_at(self, values):
         """{condition: (trace, puncture time s)} of FE runs at values {Param: catalog value}
         (all but the sensor terms, lag and offset; missing: the start)."""
-        fe = {p: v for p, v in values.items() if p.kind not in ("lag", "offset")}
-        over = {**overrides_for(self.cfg, fe), **self.short}
+        self.prefetch([values])
+        over = self._overrides(values)
         return {c: self.sim.run(c[0], c[1], over) for c in self.conds}
+
+    def _overrides(self, values):
+        fe = {p: v for p, v in values.items() if p.kind not in ("lag", "offset")}
+        return {**overrides_for(self.cfg, fe), **self.short}
+
+    def prefetch(self, points):
+        """Make the FE runs at each of points [values] together (Simulator.prefetch)."""
+        self.sim.prefetch([(c[0], c[1], self._overrides(v)) for v in points
+                           for c in self.conds])
 
     def read(self, runs, values):
         """{condition: {'plateau_n', 'peak_n', 'drop'}} of the runs through the load cell (its
@@ -155,6 +164,9 @@ class FeatureProblem:
         cols = []
         gc = BASE[0]
         d_gc = None  # per-condition feature change per unit ln G_c (for the toughness laws)
+        moves = dict.fromkeys(gc if p.kind == "toughness" else p for p in free
+                              if p.kind not in ("lag", "offset"))
+        self.prefetch([{**v, p: v[p] + self.scale(p, v)} for p in moves])  # the FE columns
 
         def per_gc():
             h = self.scale(gc, v)

@@ -12,21 +12,25 @@ import numpy as np
 
 from corneal_cut_sim.analysis.features import extract_pqrst
 from corneal_cut_sim.scenario.sensor import first_order_lag
+from corneal_cut_sim.sweep.executor import SerialExecutor
+from corneal_cut_sim.sweep.insertion_runs import InsertionTask, run_insertion
 
 PHASES = ("pre-cut", "puncture", "plateau", "exit", "relaxation")
 
 
 class Simulator:
     """FE runs of a base InsertionConfig at each run's condition, cached by configuration.
-    runs: the number of FE insertions made so far."""
+    runs: the number of FE insertions made so far. executor: the sweep executor of
+    :meth:`prefetch` (default: this process)."""
 
-    def __init__(self, base_cfg, progress=None):
+    def __init__(self, base_cfg, progress=None, executor=None):
         self.base = dataclasses.replace(base_cfg, load_cell_tau_s=0.0)
         self.cache = {}
         #: puncture time (s, NaN if none) of each cached run, by the cache's key
         self.breach = {}
         self.runs = 0
         self.progress = progress
+        self.executor = executor or SerialExecutor()
 
     def config(self, velocity_m_s, iop_pa, overrides=None):
         """The InsertionConfig at this condition with `overrides` ({dotted field: SI})."""
@@ -39,6 +43,22 @@ class Simulator:
         values["load_cell_tau_s"] = 0.0
         return _construct(InsertionConfig, values, {})
 
+    def _keyed(self, velocity_m_s, iop_pa, overrides):
+        """(InsertionConfig, cache key: the configuration the FE sees, after the IOP and speed
+        laws)."""
+        from corneal_cut_sim.scenario.iop_law import material_at_iop
+        from corneal_cut_sim.scenario.rate_law import material_at_speed
+        cfg = self.config(velocity_m_s, iop_pa, overrides)
+        resolved = dataclasses.replace(cfg, material=material_at_speed(
+            material_at_iop(cfg.material, cfg.iop_pa), cfg.velocity_m_s))
+        return cfg, repr(resolved)
+
+    def _store(self, key, result, what):
+        self.cache[key], self.breach[key] = result.trace, result.breach_time_s
+        self.runs += 1
+        if self.progress:
+            self.progress(f"FE run {self.runs}: {what}")
+
     def trace(self, velocity_m_s, iop_pa, overrides=None):
         """The ideal-sensor Trace of the insertion at this condition (cached: the key is the
         configuration the FE sees, after the IOP and speed laws)."""
@@ -47,22 +67,27 @@ class Simulator:
     def run(self, velocity_m_s, iop_pa, overrides=None):
         """(ideal-sensor Trace, puncture time s or NaN) of the insertion at this condition,
         cached as :meth:`trace`."""
-        from corneal_cut_sim.scenario.insertion import Insertion
-        from corneal_cut_sim.scenario.iop_law import material_at_iop
-        from corneal_cut_sim.scenario.rate_law import material_at_speed
-        cfg = self.config(velocity_m_s, iop_pa, overrides)
-        resolved = dataclasses.replace(cfg, material=material_at_speed(
-            material_at_iop(cfg.material, cfg.iop_pa), cfg.velocity_m_s))
-        key = repr(resolved)
+        cfg, key = self._keyed(velocity_m_s, iop_pa, overrides)
         if key not in self.cache:
-            ins = Insertion(cfg)
-            self.cache[key] = ins.run()
-            self.breach[key] = ins.breach_time_s
-            self.runs += 1
-            if self.progress:
-                self.progress(f"FE run {self.runs}: {velocity_m_s * 1e3:g} mm/s, "
-                              f"{dict(overrides or {})}")
+            self._store(key, run_insertion(InsertionTask(cfg)),
+                        f"{velocity_m_s * 1e3:g} mm/s, {dict(overrides or {})}")
         return self.cache[key], self.breach[key]
+
+    def prefetch(self, requests):
+        """Make the runs of requests [(velocity m/s, iop Pa, overrides)] that are not cached
+        yet, as one sweep on the executor (they are independent); :meth:`run` then finds
+        them."""
+        todo = {}
+        for v, p, over in requests:
+            cfg, key = self._keyed(v, p, over)
+            if key not in self.cache and key not in todo:
+                todo[key] = (cfg, f"{v * 1e3:g} mm/s, {dict(over or {})}")
+        if len(todo) < 2:  # nothing to run together
+            return
+        keys = list(todo)
+        self.executor.map(run_insertion, [InsertionTask(todo[k][0]) for k in keys],
+                          desc="FE runs",
+                          on_result=lambda i, res: self._store(keys[i], res, todo[keys[i]][1]))
 
 
 def contact_time(time_s, insertion_m):

@@ -88,6 +88,9 @@ class Linearisation:
     def build(cls, sim, cfg, runs, centre, fe_params):
         traces, base_force, d_force = [], [], []
         steps = {p: step_of(p, centre) for p in fe_params}
+        points = [centre] + [{**centre, p: centre[p] + steps[p]} for p in fe_params]
+        sim.prefetch([(r.velocity_m_s, r.iop_pa, overrides_for(cfg, c))
+                      for r in runs for c in points])  # independent runs: made together
         for r in runs:
             tr0 = sim.trace(r.velocity_m_s, r.iop_pa, overrides_for(cfg, centre))
             cols = []
@@ -257,6 +260,8 @@ class Problem:
         fe = {p: v for p, v in fit.values.items() if p.kind in ("fe", "toughness")}
         tau = fit.values.get(self.lag, self.tau0) if self.lag is not None else self.tau0
         res, preds, traces, chi2 = [], [], [], 0.0
+        self.sim.prefetch([(r.velocity_m_s, r.iop_pa, overrides_for(self.cfg, fe))
+                           for r in self.runs])
         for k, r in enumerate(self.runs):
             tr = self.sim.trace(r.velocity_m_s, r.iop_pa, overrides_for(self.cfg, fe))
             traces.append(tr)

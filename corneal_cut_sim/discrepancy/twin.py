@@ -34,6 +34,7 @@ def twin_runs(sim, iop_pa, rng, hidden=None, velocities_m_s=VELOCITIES_M_S, magn
         if key is not None and key != "load_cell_tau_s":
             fe = overrides_for(sim.base, {candidate(hidden).param: true})
     runs, truths = [], []
+    sim.prefetch([(v, iop_pa, fe) for v in velocities_m_s])
     for v in velocities_m_s:
         tr = sim.trace(v, iop_pa, fe)
         f = tr.axial_force_n.copy()

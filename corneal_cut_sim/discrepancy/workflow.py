@@ -19,10 +19,12 @@ def analyse(runs, cfg, sim=None, log=None):
     return problem, decide(problem)
 
 
-def run_to_folder(runs, cfg, out_dir, log=None):
-    """analyse, then write the report into out_dir. Returns the report dict."""
+def run_to_folder(runs, cfg, out_dir, log=None, executor=None):
+    """analyse, then write the report into out_dir. Returns the report dict. executor: the
+    sweep executor of the independent FE runs (finite differences, checks)."""
     t0 = time.perf_counter()
-    problem, result = analyse(runs, cfg, log=log)
+    problem, result = analyse(runs, cfg, sim=Simulator(cfg, progress=log, executor=executor),
+                              log=log)
     return report.write(out_dir, problem, result, time.perf_counter() - t0)
 
 
@@ -35,10 +37,12 @@ def analyse_features(features, cfg, sim=None, log=None):
     return problem, feature_fit.decide(problem)
 
 
-def features_to_folder(features, cfg, out_dir, log=None):
-    """analyse_features, then write the report into out_dir. Returns the report dict."""
+def features_to_folder(features, cfg, out_dir, log=None, executor=None):
+    """analyse_features, then write the report into out_dir. Returns the report dict.
+    executor: as in :func:`run_to_folder`."""
     t0 = time.perf_counter()
-    problem, result = analyse_features(features, cfg, log=log)
+    problem, result = analyse_features(
+        features, cfg, sim=Simulator(cfg, progress=log, executor=executor), log=log)
     return report.write_features(out_dir, problem, result, time.perf_counter() - t0)
 
 
