@@ -210,6 +210,8 @@ def cmd_validate(args):
 def _executor(args):
     """The sweep executor of --workers / --scheduler (sweep.executor.make_executor)."""
     from corneal_cut_sim.sweep.executor import make_executor
+    if getattr(args, "spawn", False) and args.scheduler:
+        raise InputError("--spawn streams to a viewer on this machine: not with --scheduler")
     return make_executor(args.workers, args.scheduler)
 
 

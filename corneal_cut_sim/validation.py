@@ -13,7 +13,6 @@ import numpy as np
 
 from corneal_cut_sim.analysis.features import cutting_start_m, features_of
 from corneal_cut_sim.paper import load_paper_targets, paper_reference
-from corneal_cut_sim.errors import InputError
 from corneal_cut_sim.sweep.executor import SerialExecutor
 from corneal_cut_sim.sweep.insertion_runs import InsertionTask, run_insertion
 from corneal_cut_sim.units import condition_label, mm_s_to_m_s, mmhg_to_pa, pa_to_mmhg
@@ -38,16 +37,12 @@ def run_name(velocity_m_s, iop_pa):
     return f"run_{condition_label(velocity_m_s, iop_pa)}"
 
 
-def run_configs(base_cfg, configs, executor=None, recordings=None, names=None, on_run=None,
-                desc="runs"):
+def run_configs(configs, executor=None, recordings=None, names=None, on_run=None, desc="runs"):
     """[InsertionResult] of each InsertionConfig in configs, in order, through the sweep
     executor (default: this process). recordings: a recording.RunRecordings that gets each
     run's recording, named names[i]; on_run(i, InsertionResult) is called in this process as
     each run is done (write its outputs there: an interrupted sweep keeps them)."""
     executor = executor or SerialExecutor()
-    if recordings is not None and recordings.spawn and not executor.in_process \
-            and executor.kind == "dask":
-        raise InputError("--spawn streams to a viewer on this machine: not with --scheduler")
     tasks = [InsertionTask(cfg, None if recordings is None else recordings.spec(
         names[i], iop_pa=cfg.iop_pa, direct=executor.in_process),
         progress=executor.in_process, desc=names[i] if names else desc)
@@ -69,9 +64,8 @@ def run_grid(base_cfg, conditions, breach_times=None, executor=None, recordings=
     run, named :func:`run_name`); on_run((v, p), Trace) in this process as each run is done."""
     conditions = list(conditions)
     names = [run_name(v, p) for v, p in conditions]
-    results = run_configs(base_cfg, [replace(base_cfg, velocity_m_s=v, iop_pa=p)
-                                     for v, p in conditions], executor, recordings, names,
-                          None if on_run is None else
+    results = run_configs([replace(base_cfg, velocity_m_s=v, iop_pa=p) for v, p in conditions],
+                          executor, recordings, names, None if on_run is None else
                           (lambda i, res: on_run(conditions[i], res.trace)), desc)
     if breach_times is not None:
         breach_times.update({c: r.breach_time_s for c, r in zip(conditions, results)})
@@ -227,8 +221,8 @@ def sensitivity_checks(base_cfg, velocity_m_s=2e-3, iop_pa=None, refined_mesh="r
     names = list(variants)
     done = None if on_run is None else (lambda i, res: on_run(names[i], res.trace))
     runs = {k: r.trace for k, r in zip(names, run_configs(
-        base_cfg, list(variants.values()), executor, names=[f"check_{k}" for k in names],
-        on_run=done, desc="checks"))}
+        list(variants.values()), executor, names=[f"check_{k}" for k in names], on_run=done,
+        desc="checks"))}
     feats = {k: features_of(r) for k, r in runs.items()}
     cond = f"{velocity_m_s * 1e3:g} mm/s, {pa_to_mmhg(iop_pa):g} mmHg"
     out = []
