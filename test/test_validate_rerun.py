@@ -1,6 +1,8 @@
 """`validate --rerun`: one recording per run of the grid (a tiny grid: one short run), read back
 with RrdReader against the run's CSV; rerun missing stops validate before any run."""
 
+import pytest
+
 from corneal_cut_sim.cli import main
 from corneal_cut_sim.scenario.trace import read_csv
 from deps import require
@@ -10,19 +12,23 @@ TINY = "travel_m: 0.3e-3\nhold_s: 0.02\n"
 GRID = ["--velocities-mm-s", "2", "--iops-mmhg", "15"]
 
 
-def test_validate_records_each_run(tmp_path, capsys):
+@pytest.mark.parametrize("workers", ["1", "2"])
+def test_validate_records_each_run(tmp_path, capsys, workers):
+    """In this process the run writes its recording itself; from a worker process it comes
+    back as bytes and this process writes it: the same file either way."""
     require("rerun")
     from corneal_cut_sim.recording import read_rrd
     cfg = tmp_path / "tiny.yaml"
     cfg.write_text(TINY)
     out, rrd_dir = tmp_path / "val", tmp_path / "rec"
     assert main(["validate", "--config", str(cfg), *GRID, "--out", str(out),
-                 "--rerun", str(rrd_dir)]) == 0
+                 "--rerun", str(rrd_dir), "--workers", workers]) == 0
     assert "wrote " + str(rrd_dir / "run_2mm_s_15mmHg.rrd") in capsys.readouterr().out
     trace = read_csv(out / "run_2mm_s_15mmHg.csv")
     rrd = read_rrd(rrd_dir / "run_2mm_s_15mmHg.rrd")
     assert_entities(rrd, RUN_ENTITIES)
     assert_force_matches_trace(rrd, trace, force_atol=1e-9)
+    assert sorted(p.name for p in rrd_dir.iterdir()) == ["run_2mm_s_15mmHg.rrd"]  # no scratch
     assert "15 mmHg" in " ".join(map(str, rrd["eye/iop"]["static"].get("TextDocument:text", [])
                                      + rrd["legend/stress_scale"]["static"]
                                      .get("TextDocument:text", [])))
