@@ -148,3 +148,19 @@ def test_a_scheduler_that_is_not_there_is_a_clear_error(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.startswith("error: no dask scheduler answered") and err.count("\n") == 1
     assert not list(out.glob("*.csv")) and not (out / "validation.md").exists()
+
+
+def test_discrepancy_simulator_prefetches_on_the_executor(serial_grid):
+    """Simulator.prefetch makes the uncached runs together on the executor; run() then finds
+    them (no run made twice) and they are the serial runs, bit for bit."""
+    from corneal_cut_sim.discrepancy.residuals import Simulator
+    traces, _breach = serial_grid
+    cfg = build_config(overrides=SHORT)
+    with X.ProcessExecutor(2) as ex:
+        sim = Simulator(cfg, executor=ex)
+        (v0, p0), (v1, p1) = SUB_GRID[:2]
+        sim.prefetch([(v0, p0, None), (v1, p1, None), (v0, p0, {})])  # the first twice
+        assert sim.runs == 2
+        got = {(v, p): sim.trace(v, p) for v, p in SUB_GRID[:2]}
+        assert sim.runs == 2
+    _same_traces({c: traces[c] for c in SUB_GRID[:2]}, got)

@@ -206,6 +206,7 @@ def format_report(rep, full_trials=20):
     lines.append(f"one workflow run: {rep['workflow_wall_s']:.1f} s median, "
                  f"{rep['workflow_wall_min_s']:.1f} s min; {rep['fe_runs']} FE runs in all")
     per_trial = rep["total_wall_s"] / max(len(rep["rows"]), 1)
-    lines.append(f"benchmark: {rep['total_wall_s']:.0f} s on {rep.get('executor', 'one process')}; at {full_trials} trials per row about "
+    lines.append(f"benchmark: {rep['total_wall_s']:.0f} s on "
+                 f"{rep.get('executor', 'one process')}; at {full_trials} trials per row about "
                  f"{per_trial * full_trials * len(rep['confusion']) / 60:.0f} min or less")
     return "\n".join(lines)
