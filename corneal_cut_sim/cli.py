@@ -374,8 +374,8 @@ def build_parser():
                         "(1, 2 mm/s x 15, 18 mmHg, half model, --mesh) in this process, in 1 "
                         "and in 2 worker processes (the speed-up), and the overhead per task "
                         "(local processes, a dask LocalCluster)")
-    b.add_argument("--sweep-travel-mm", type=float, default=1.0,
-                   help="for --sweep: the cut of each insertion (mm)")
+    b.add_argument("--sweep-travel-mm", type=float, default=4.0,
+                   help="for --sweep: the cut of each insertion (mm; 4: the whole travel)")
     b.add_argument("--config", default=None, help="for --discrepancy: " + SCENARIO_CONFIG_HELP)
     b.add_argument("--node", action="store_true",
                    help="instead: replay the 2 mm/s fixture through the node over DDS at real "
