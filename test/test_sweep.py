@@ -114,6 +114,16 @@ def test_a_dead_local_worker_is_replaced(tmp_path):
         assert ex.map(_die_once, tasks) == [0, 1, 4, 9]
 
 
+def test_dask_workers_split_their_host_s_cores(cluster):
+    """Two task slots on this host: each dask worker runs cores // 2 numba threads, and the
+    tasks run in the workers' processes, not here."""
+    with X.DaskExecutor(cluster.scheduler_address) as ex:
+        assert ex.workers == 2
+        probes = ex.map(X.probe, range(8))
+    assert {t for _pid, t in probes} == {X.threads_per_worker(os.cpu_count(), 2)}
+    assert os.getpid() not in {pid for pid, _t in probes}
+
+
 def test_a_dead_dask_worker_is_replaced(tmp_path, cluster):
     """On the cluster: the nanny restarts the killed worker, the scheduler runs its task again
     elsewhere, and the sweep completes with every run."""
