@@ -53,7 +53,7 @@ def cases(tmp_path_factory):
         return seen[-1]
     real_analyse = workflow.analyse
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(workflow, "Simulator", lambda _cfg, progress=None: sim)
+        mp.setattr(workflow, "Simulator", lambda _cfg, progress=None, executor=None: sim)
         mp.setattr(workflow, "analyse", analyse)
         code = main(["discrepancy", *args, "--out", str(folder / "out")])
     out["load_cell_lag"] = (*seen[0], truths, true)
