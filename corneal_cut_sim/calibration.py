@@ -155,12 +155,13 @@ class _Runs:
         keys = [(v, p, float(g), float(a))
                 for (v, p, _), g, a in zip(self.conditions, toughness, strength)]
         new = [k for k in dict.fromkeys(keys) if k not in self.made]
-        tasks = [(self.base, *k, self._spec(name, k), self.executor.in_process) for k in new]
+        specs = [self._spec(name, k) for k in new]
+        tasks = [(self.base, *k, spec, self.executor.in_process) for k, spec in zip(new, specs)]
 
         def done(i, out):
             features, res = out
             if self.recordings is not None:
-                self.recordings.store(tasks[i][5], res)
+                self.recordings.store(specs[i], res)
             self.made[new[i]] = features
         self.executor.map(_fit_task, tasks, desc=f"calibrate {name}", on_result=done)
         return [self.made[k] for k in keys]

@@ -35,9 +35,9 @@ def _timed_map(ex, fn, tasks):
 
 
 def _overhead(ex, probes):
-    ex.map(X.probe, range(ex.workers))  # started and warm
-    wall, out = _timed_map(ex, X.probe, range(probes))
-    return wall / probes, len({pid for pid, _t in out})
+    """Seconds per empty task on the started, warm executor."""
+    ex.map(X.probe, range(ex.workers))
+    return _timed_map(ex, X.probe, range(probes))[0] / probes
 
 
 def run(cfg, conditions=CONDITIONS, probes=PROBES, dask=True):
@@ -59,7 +59,7 @@ def run(cfg, conditions=CONDITIONS, probes=PROBES, dask=True):
             out["workers"][n] = {"wall_s": wall, "threads": ex.threads}
             out["same_results"] &= same(res)
             if n == 2:
-                out["overhead_s"]["local processes"] = _overhead(ex, probes)[0]
+                out["overhead_s"]["local processes"] = _overhead(ex, probes)
     out["speedup_1_to_2"] = out["workers"][1]["wall_s"] / out["workers"][2]["wall_s"]
     out["overhead_s"]["dask"] = _dask_overhead(probes) if dask else None
     return out
@@ -73,7 +73,7 @@ def _dask_overhead(probes):
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
                       dashboard_address=None, worker_dashboard_address=None) as cluster, \
             X.DaskExecutor(cluster.scheduler_address) as ex:
-        return _overhead(ex, probes)[0]
+        return _overhead(ex, probes)
 
 
 def format_report(r):
