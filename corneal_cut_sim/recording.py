@@ -622,7 +622,6 @@ class RunRecordings:
         self.target = None if target is None else os.fspath(target)
         self.spawn, self.mesh_rate_hz = spawn, mesh_rate_hz
         self.stream = stream
-        self.written = []      #: paths written
         self.errors = []       #: why each failed recording failed (str)
 
     def path_for(self, name):
@@ -671,7 +670,6 @@ class RunRecordings:
                     os.unlink(tmp)
                 self.errors.append(f"cannot write the rerun recording {path}: {exc}")
                 return
-        self.written.append(path)
         size = os.path.getsize(path) / 1e6
         print(f"wrote {path}: {result.samples} samples, {result.mesh_frames} mesh frames, "
               f"{size:.2f} MB")
