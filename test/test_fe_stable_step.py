@@ -1,4 +1,7 @@
-"""Verification: the adaptive stable step follows the exponential stiffening of the material."""
+"""Verification: the adaptive stable step follows the exponential stiffening of the material.
+
+These check the element bound itself (global_every = 0); test_fe_global_step checks the
+global estimate built on it."""
 import math
 
 import numpy as np
@@ -44,10 +47,10 @@ def test_adaptive_step_keeps_undamped_stiffening_run_bounded():
     of the ramp; energy balance error < 1 % of the external work.
     """
     mat, mesh, model = _model()
-    s = ExplicitSolver(model, damping=0.0)
+    s = ExplicitSolver(model, damping=0.0, global_every=0)
     crit0 = s.critical_dt()
-    s.advance_to(T_RAMP, max_steps=1)
-    dt0 = s.dt  # first, unclipped step
+    s.step(1)
+    dt0 = s.dt  # first step (no target time to balance the steps over)
     assert dt0 == pytest.approx(s.safety * crit0, rel=1e-6)
     worst_ke = 0.0
     for k in range(1, 21):
@@ -56,7 +59,7 @@ def test_adaptive_step_keeps_undamped_stiffening_run_bounded():
         assert np.isfinite(list(e.values())).all(), e
         if k > 10:
             worst_ke = max(worst_ke, e["kinetic"] / e["strain"])
-    s.advance_to(2.0 * T_RAMP, max_steps=1)  # one unclipped step, prescribed values held
+    s.step(1)  # one step with no target time, prescribed values held
     dt_end = s.dt
     assert np.isfinite(s.x).all()
     e = s.energies()
@@ -91,7 +94,7 @@ def test_fixed_step_at_initial_stable_step_is_rejected_as_material_stiffens():
     _, _, model = _model()
     probe = ExplicitSolver(model)
     dt_fixed = probe.safety * probe.critical_dt()
-    s = ExplicitSolver(model, dt_fixed=dt_fixed)
+    s = ExplicitSolver(model, dt_fixed=dt_fixed, global_every=0)
     with pytest.raises(FEInputError, match="above the stable limit"):
         s.advance_to(T_RAMP)
     assert 0.02 * T_RAMP < s.time < T_RAMP, s.time

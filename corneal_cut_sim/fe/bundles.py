@@ -114,6 +114,14 @@ class State(NamedTuple):
     body_ref: np.ndarray     # (nb, 3) m moment reference at t = 0
     body_wrench: np.ndarray  # (nb, 6) N, N m on each body
     body_impulse: np.ndarray  # (nb, 6) N s, N m s: time integral of body_wrench
+    # the global stable-step estimate's power iteration (fe.global_step)
+    gs_v: np.ndarray         # (nn, 3) the iterate, M-normalised
+    gs_v0: np.ndarray        # (nn, 3) its fixed start (fe.global_step.initial_iterate)
+    gs_w: np.ndarray         # (nn, 3) scratch: M^-1 K v
+    gs_x: np.ndarray         # (nn, 3) m scratch: the probed coordinates
+    gs_fe: np.ndarray        # (ne, 8, 3) N scratch: the probe's element forces
+    gs_frames: np.ndarray    # (ne, nq, 9) scratch: the probe's eigen-solver frames
+    gs_elem: np.ndarray      # (6, ne) scratch: the probe's e_int, e_strain, sig_vm, dt_e, dmg, eps0
     # bookkeeping
     en: np.ndarray           # (N_EN,) J energies
     clock: np.ndarray        # (N_CK,) time, step, damping...
@@ -130,3 +138,5 @@ class Controls(NamedTuple):
     t_end: float        # s target time
     max_steps: int      # at most this many steps
     hold_time: float    # s loads held at their value at this time
+    global_every: int   # steps between two power iterations of the global stable-step
+                        # estimate (fe.global_step); 0: the element bound alone

@@ -23,7 +23,12 @@ EN_KIN, EN_INT, EN_EXT, EN_DAMP, EN_DEL, EN_STRAIN, EN_HG, EN_CUT = 0, 1, 2, 3, 
 N_EN = 8
 # layout of the scalar clock vector
 CK_T, CK_DT, CK_STEPS, CK_ALPHA, CK_DTCRIT, CK_BREACHED = 0, 1, 2, 3, 4, 5
-N_CK = 6
+# the global stable-step estimate (fe.global_step): its ratio to the element bound's
+# (2 / dt_e)^2 (0 = none yet)
+CK_GS_RATIO = 6
+# the contact springs' (2 / dt_c)^2 as held by the stable step (1/s^2; stepper.stable_step)
+CK_CONTACT_LAM = 7
+N_CK = 8
 
 
 @njit(cache=True)

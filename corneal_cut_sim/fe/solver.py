@@ -7,6 +7,7 @@ from corneal_cut_sim.fe import kernels as K
 from corneal_cut_sim.fe.bundles import Controls, State
 from corneal_cut_sim.fe.cut_points import depth_above, point_chunks, seed_cut_points
 from corneal_cut_sim.fe.errors import FEInputError, InstabilityError
+from corneal_cut_sim.fe.global_step import GLOBAL_EVERY, initial_iterate
 from corneal_cut_sim.fe.stepper import advance
 from corneal_cut_sim.fe.viscoelastic import relax, stable_step_factor, state_arrays
 
@@ -19,12 +20,13 @@ class ExplicitSolver:
     damping: mass-proportional damping alpha (1/s). adaptive_dr: replace it by Underwood's
     adaptive dynamic-relaxation damping (quasi-static solves). dt_max: upper bound of the
     adaptive step (s). dt_fixed: a fixed step (s), which must stay below the stable limit.
-    safety: fraction of the critical step used. The state (:class:`bundles.State`, allocated
+    safety: fraction of the critical step used. global_every: steps between two updates of
+    the global stable-step estimate (:mod:`global_step`); 0 uses the element bound alone. The state (:class:`bundles.State`, allocated
     by :meth:`reset`) is ``self.state``; its arrays are also attributes: ``solver.x``.
     """
 
     def __init__(self, model, damping=0.0, adaptive_dr=False, dt_max=math.inf, dt_fixed=0.0,
-                 safety=0.9):
+                 safety=0.9, global_every=GLOBAL_EVERY):
         for name, val in (("damping", damping), ("dt_fixed", dt_fixed)):
             if not (val >= 0 and math.isfinite(val)):
                 raise FEInputError(f"{name} must be finite and >= 0, got {val!r}")
@@ -32,6 +34,9 @@ class ExplicitSolver:
             raise FEInputError(f"dt_max must be positive, got {dt_max!r}")
         if not (0 < safety <= 1):
             raise FEInputError(f"safety must lie in (0, 1], got {safety!r}")
+        if not (isinstance(global_every, (int, np.integer)) and global_every >= 0):
+            raise FEInputError(f"global_every must be a whole number >= 0, got {global_every!r}")
+        self.global_every = int(global_every)
         self.model = model
         self.damping, self.adaptive_dr = float(damping), bool(adaptive_dr)
         self.dt_max, self.dt_fixed, self.safety = float(dt_max), float(dt_fixed), float(safety)
@@ -48,6 +53,8 @@ class ExplicitSolver:
         nn, ne, nb = m.mesh.n_nodes, m.mesh.n_elems, m.body_v.shape[0]
         mass = np.zeros(nn)
         np.add.at(mass, m.conn.ravel(), m.elem_mass.ravel())
+        v0 = initial_iterate(nn)
+        v0.ravel()[m.bc_dofs] = 0.0
         self.state = State(
             x=m.X.copy(), v=np.zeros((nn, 3)), v_old=np.zeros((nn, 3)),
             dx_prev=np.zeros((nn, 3)), mass=mass,
@@ -66,7 +73,11 @@ class ExplicitSolver:
             cpt_gmax=np.zeros(0), elem_ncut=np.zeros(ne, dtype=np.int64),
             plane_p=m.plane_p.copy(), plane_n=m.plane_n.copy(), body_v=m.body_v.copy(),
             body_ref=m.body_ref.copy(), body_wrench=np.zeros((nb, 6)),
-            body_impulse=np.zeros((nb, 6)), en=np.zeros(K.N_EN), clock=np.zeros(K.N_CK))
+            body_impulse=np.zeros((nb, 6)),
+            gs_v=v0.copy(), gs_v0=v0, gs_w=np.zeros((nn, 3)), gs_x=np.zeros((nn, 3)),
+            gs_fe=np.zeros((ne, 8, 3)), gs_frames=np.zeros((ne, m.dndx.shape[1], 9)),
+            gs_elem=np.zeros((6, ne)),
+            en=np.zeros(K.N_EN), clock=np.zeros(K.N_CK))
 
     def __getattr__(self, name):
         state = self.__dict__.get("state")
@@ -148,7 +159,8 @@ class ExplicitSolver:
         if math.isnan(t_end) or (math.isinf(t_end) and max_steps >= 10**9):
             raise FEInputError(f"t_end must be finite unless max_steps bounds the run, got {t_end!r}")
         controls = Controls(self.damping, self.adaptive_dr, self.dt_max, self.dt_fixed,
-                            self.safety, float(t_end), int(max_steps), float(hold_time))
+                            self.safety, float(t_end), int(max_steps), float(hold_time),
+                            self.global_every)
         status, info = advance(self.model.arrays, self.state, controls)
         if status == K.INVERTED:
             raise InstabilityError(f"element {info} inverted (det F <= 0) at t={self.time:.6g} s")

@@ -14,7 +14,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from corneal_cut_sim.fe.kernels import (CK_ALPHA, CK_DT, CK_DTCRIT, CK_STEPS, CK_T,
+from corneal_cut_sim.fe.global_step import elements_step
+from corneal_cut_sim.fe.kernels import (CK_ALPHA, CK_CONTACT_LAM, CK_DT, CK_DTCRIT, CK_STEPS, CK_T,
                                         DT_ABOVE_STABLE, EN_DAMP, EN_EXT, EN_HG, EN_KIN, INVERTED,
                                         MAX_STEPS, NONFINITE, OK, add_embedded_contact_chunked,
                                         add_follower_pressure, add_rigid_contact, check_breach,
@@ -27,13 +28,14 @@ from corneal_cut_sim.fe.viscoelastic import viscoelastic_forces
 #: boundary conditions, energies and motion). Models of at least NODAL_PARALLEL_MIN nodes run
 #: them in parallel over fixed blocks of NODE_BLOCK nodes, each block's sums kept apart and
 #: added in block order: the same bits on any number of threads. Smaller ones run them serially,
-#: the element kernel the step's one parallel region: on the 2-core machine shared at load
-#: 2.4-2.9, 10k elements (11,638 nodes) on 2 threads ran 2.7-5.6 M element-steps/s with serial
-#: passes and 2.3-5.5 with blocked ones (5 pairs, serial ahead in each: a region's barrier
-#: waits for a thread the other users' processes hold); 80k elements (85,184 nodes) 9.0-10.3
-#: against 10.3.
+#: the element kernel the step's one parallel region. On the idle 2-core machine (AMD EPYC),
+#: 10k elements (11,638 nodes) on 2 threads: 8.9 M element-steps/s with serial passes, 10.3
+#: with blocked ones (0.33 -> 0.36x the bare kernel); 2k elements (2,548 nodes): 8.3 serial,
+#: 7.3 blocked.
 NODE_BLOCK = 512
-NODAL_PARALLEL_MIN = 65536
+#: fall per step of the contact springs' frequency^2 held by stable_step once they leave (-)
+CONTACT_RELEASE = 0.01
+NODAL_PARALLEL_MIN = 8192
 #: sums per block: (num, den, w) of the gather; (m v^2, the bcs' damping, w, ke, the bcs'
 #: work) of the motion
 _N_SUMS = 5
@@ -211,8 +213,8 @@ def forces(m, d, dt_prev):
 
 @njit(cache=True)
 def failure(m, d):
-    """Failure (Eq. 4): delete the elements whose damage reached 1."""
-    delete_failed(
+    """Failure (Eq. 4): delete the elements whose damage reached 1. Returns how many."""
+    return delete_failed(
         # Model
         m.conn, m.elem_mass,
         # Data in
@@ -273,18 +275,29 @@ def contact(m, d, t):
 @njit(cache=True)
 def stable_step(d, c, dt_elem, dt_contact, t):
     """Stable step: the critical step of the elements and the contact springs in series (the
-    frequencies add), kept in the clock; the step taken from time t (s) is dt_fixed, or
-    min(dt_max, safety dt_crit), cut to land on t_end. Returns (dt_crit, dt) s."""
-    dt_crit = dt_elem
-    if dt_contact < np.inf:
-        dt_crit = 1.0 / math.sqrt(1.0 / dt_crit ** 2 + 1.0 / dt_contact ** 2)
+    frequencies add), kept in the clock. The springs' frequency is held as nodes leave contact,
+    falling by CONTACT_RELEASE per step: a node that bounces off comes back within a few steps,
+    and a free step several times its spring's critical one (the elements' global step, without
+    contact) pumps energy into it; a pressed block chattered off its plane that way. The step taken from time t (s) is dt_fixed, cut to
+    land on t_end, or dt_want = min(dt_max, safety dt_crit) balanced over what is left to
+    t_end: (t_end - t) / ceil((t_end - t) / dt_want). Equal steps, not a short one at the end:
+    central differences with a short step before each long one (the interval of every advance
+    call) grew a mode at 0.86 of its critical step, with a step below the critical step
+    throughout. Returns (dt_crit, dt) s."""
+    lam_c = 4.0 / dt_contact ** 2 if dt_contact < np.inf else 0.0
+    lam_c = max(lam_c, (1.0 - CONTACT_RELEASE) * d.clock[CK_CONTACT_LAM])
+    d.clock[CK_CONTACT_LAM] = lam_c
+    dt_crit = dt_elem if lam_c == 0.0 else 1.0 / math.sqrt(1.0 / dt_elem ** 2 + 0.25 * lam_c)
     d.clock[CK_DTCRIT] = dt_crit
+    left = c.t_end - t
     if c.dt_fixed > 0.0:
         dt = c.dt_fixed
+        if dt > left:
+            dt = max(left, 1e-3 * dt)
     else:
         dt = min(c.dt_max, c.safety * dt_crit)
-    if t + dt > c.t_end:
-        dt = max(c.t_end - t, 1e-3 * dt)
+        if left < np.inf:
+            dt = left / math.ceil(left / dt * (1.0 - 1e-12))
     return dt_crit, dt
 
 
@@ -348,6 +361,9 @@ def advance(m, d, c):
     nn = d.mass.shape[0]
     nblocks = (nn + NODE_BLOCK - 1) // NODE_BLOCK if nn >= NODAL_PARALLEL_MIN else 0
     sums = np.zeros((nblocks, _N_SUMS))  # the blocks' sums (none for serial passes)
+    prony_sum = 0.0
+    for i in range(m.prony_g.shape[0]):
+        prony_sum += m.prony_g[i]
     while d.clock[CK_T] < c.t_end * (1.0 - 1e-12) - 1e-15:
         if steps >= c.max_steps:
             return MAX_STEPS, steps
@@ -355,9 +371,13 @@ def advance(m, d, c):
         dt_elem, n_inv, first_inv, e_hg = forces(m, d, dt_prev)
         if n_inv > 0:
             return INVERTED, first_inv
-        failure(m, d)
+        n_deleted = failure(m, d)
         t = d.clock[CK_T]
         num, den, w_ext_old = assemble(m, d, min(t, c.hold_time), sums)
+        # before the contact, which damages the cut elements after their forces were taken
+        lam_inc = num / den if den > 0.0 else 0.0
+        dt_elem = elements_step(m, d, c.global_every, dt_elem, 1.0 + prony_sum, n_deleted,
+                                lam_inc)
         dt_contact = contact(m, d, t)
         dt_crit, dt = stable_step(d, c, dt_elem, dt_contact, t)
         if c.dt_fixed > dt_crit:

@@ -1,0 +1,213 @@
+"""Global stable-step estimate of the assembled model: a power iteration on M^-1 K.
+
+The element bound (Flanagan-Belytschko, :func:`model.characteristic_length`) is a true upper
+bound of the assembled model's highest frequency, but a loose one where the elements are thin:
+it lets each element dilate in its three directions at once, which neighbouring elements
+sharing its nodes do not allow. On the corneal dome's bricks (0.5 x 0.5 x 0.345 mm in the
+band) the assembled whole-eye model's critical step, from dense eigen-solves of M^-1 K, is
+1.46x the element bound at the pressurised state, 1.78x at 1 mm of the cut and 1.46x at 2.5 mm.
+The shortcut of taking the thinnest dimension as the length (LS-DYNA's V / A_max) is no
+bound: on small uniform meshes its step was 0.66-0.95x the critical one.
+
+So, like Abaqus/Explicit's global estimator, the stepper keeps an iterate v of M^-1 K (free
+dofs) and takes one power iteration every ``Controls.global_every`` steps:
+
+    w = M^-1 (f_int(x + h v) - f_int(x)) / h,   lam_RQ = (v . M w) / (v . M v) <= lam_max,
+
+with h v of at most PERTURB_REL times the shortest element length. The Rayleigh quotient
+reaches lam_max from below, so the estimate is guarded. It is kept as the ratio
+rho = lam_hat / lam_e to the element bound lam_e = (2 / dt_e)^2, which follows the material's
+stiffening (and softening) at every step between the updates:
+
+* it starts at rho = 1, the element bound;
+* at each update rho falls by at most DECAY, and not below (1 + MARGIN) lam_RQ / lam_e;
+* a step that deletes elements (their nodes lose mass, and a mode may become local there)
+  seeds the iterate at their nodes and takes BURST iterations; rho does not fall then;
+* the increment of every step is a trial vector too: its quotient (the adaptive damping's,
+  ``stepper.assemble``) raises rho at once when it exceeds the estimate, and the iterate then
+  restarts from it (a mode the motion excites, such as one left behind by a sudden release);
+* rho <= 1: the step is never below the element bound.
+
+The step then is safety x 2 / sqrt(lam_hat) (with the contact springs in series, see
+``stepper.stable_step``); an instability needs lam_hat below 0.81 lam_max at safety 0.9. The
+Prony overstress stiffens the element by at most 1 + sum g (``viscoelastic.stable_step_factor``),
+which multiplies lam_RQ. Follower-pressure load stiffness is not counted (as in the element
+bound).
+"""
+import math
+
+import numpy as np
+from numba import njit
+
+from corneal_cut_sim.fe.element_kernel import element_forces
+from corneal_cut_sim.fe.kernels import CK_GS_RATIO, CK_STEPS
+
+#: the probe displacement's largest component over the shortest element length (-)
+PERTURB_REL = 1e-6
+#: largest fall of the ratio to the element bound per update (-)
+DECAY = 0.05
+#: the estimate stays at least (1 + MARGIN) times the Rayleigh quotient (-)
+MARGIN = 0.05
+#: steps between two power iterations in the solver's default
+GLOBAL_EVERY = 16
+#: power iterations on a step that deleted elements
+BURST = 10
+#: the estimate's step is at most 1 / sqrt(RHO_MIN) = 1.6x the element bound
+RHO_MIN = 1.0 / 1.6 ** 2
+
+
+def initial_iterate(nn):
+    """A fixed starting iterate (nn, 3): the same on every run (reproducible steps)."""
+    return np.random.default_rng(20261223).standard_normal((nn, 3))
+
+
+@njit(cache=True)
+def _probe_forces(m, d, x):
+    """Element forces at coordinates x (nn, 3) m into d.gs_fe (zero for deleted elements,
+    which the kernel skips), the state untouched (its frames, damage and onset strains are
+    copied into scratch first)."""
+    d.gs_frames[...] = d.frames
+    d.gs_elem[4, :] = d.dmg
+    d.gs_elem[5, :] = d.eps0
+    element_forces(m.X, m.conn, m.dndx, m.wdet, m.gamma, m.hg_scale, m.char_len, m.rho_e,
+                   m.params, m.eps_f, m.elem_blocks, not m.has_cut,
+                   x, d.v, 0.0, d.alive,
+                   d.gs_fe, d.gs_frames, d.gs_elem[0], d.gs_elem[1], d.gs_elem[2], d.gs_elem[3],
+                   d.gs_elem[4], d.gs_elem[5])
+    for e in range(m.conn.shape[0]):
+        if d.alive[e] == 0:
+            d.gs_fe[e, :, :] = 0.0
+
+
+@njit(cache=True)
+def power_iteration(m, d, stiffening):
+    """One power iteration on M^-1 K at the current coordinates: d.gs_v (nn, 3) becomes
+    M^-1 K v, M-normalised. f_int(x) is d.f_int, unless the material has a Prony series (the
+    stepper's forces include its overstress), when it is evaluated here too. stiffening: the
+    factor (>= 1) on the quotient. Returns lam_RQ (1/s^2), 0 if the iterate vanished (it is
+    then started again)."""
+    v, w = d.gs_v, d.gs_w
+    nn = v.shape[0]
+    lmin = np.inf
+    for e in range(m.char_len.shape[0]):
+        lmin = min(lmin, m.char_len[e])
+    vmax = 0.0
+    for n in range(nn):
+        for i in range(3):
+            vmax = max(vmax, abs(v[n, i]))
+    if vmax == 0.0 or not math.isfinite(vmax):
+        return 0.0
+    h = PERTURB_REL * lmin / vmax
+    rows = d.gs_fe.reshape((d.gs_fe.shape[0] * 8, 3))
+    base = m.prony_g.shape[0] > 0
+    if base:  # f_int(x) without the overstress, into w
+        _probe_forces(m, d, d.x)
+        for n in range(nn):
+            for i in range(3):
+                s = 0.0
+                for k in range(m.node_ptr[n], m.node_ptr[n + 1]):
+                    s += rows[m.node_slot[k], i]
+                w[n, i] = s
+    else:
+        w[...] = d.f_int
+    xp = d.gs_x
+    for n in range(nn):
+        for i in range(3):
+            xp[n, i] = d.x[n, i] + h * v[n, i]
+    _probe_forces(m, d, xp)
+    vmw = vmv = 0.0
+    for n in range(nn):
+        mn = d.mass[n]
+        for i in range(3):
+            s = 0.0
+            for k in range(m.node_ptr[n], m.node_ptr[n + 1]):
+                s += rows[m.node_slot[k], i]
+            w[n, i] = (s - w[n, i]) / (h * mn) if mn > 0.0 else 0.0
+        for j in range(m.bc_ptr[n], m.bc_ptr[n + 1]):
+            w[n, m.bc_dofs[j] - 3 * n] = 0.0
+        for i in range(3):
+            if mn > 0.0:
+                vmw += mn * v[n, i] * w[n, i]
+                vmv += mn * v[n, i] * v[n, i]
+    if not (vmv > 0.0 and math.isfinite(vmw)):
+        v[...] = d.gs_v0
+        return 0.0
+    wmw = 0.0
+    for n in range(nn):
+        for i in range(3):
+            wmw += d.mass[n] * w[n, i] * w[n, i]
+    if not (wmw > 0.0 and math.isfinite(wmw)):
+        v[...] = d.gs_v0
+        return 0.0
+    scale = 1.0 / math.sqrt(wmw)
+    for n in range(nn):
+        for i in range(3):
+            v[n, i] = w[n, i] * scale
+    return max(vmw / vmv, 0.0) * stiffening
+
+
+@njit(cache=True)
+def seed_deleted(m, d):
+    """Add to the iterate d.gs_v, at the live nodes of the deleted elements, its fixed start
+    d.gs_v0 there with the same M-norm as the iterate: a mode that a deletion made local there
+    is then found in a few iterations."""
+    v = d.gs_v
+    nn = v.shape[0]
+    vmv = lml = 0.0
+    for n in range(nn):
+        for i in range(3):
+            vmv += d.mass[n] * v[n, i] * v[n, i]
+    mark = d.gs_x[:, 0]  # scratch: 1 at the affected nodes
+    mark[:] = 0.0
+    for e in range(m.conn.shape[0]):
+        if d.alive[e] == 0:
+            for a in range(8):
+                if d.mass[m.conn[e, a]] > 0.0:
+                    mark[m.conn[e, a]] = 1.0
+    for n in range(nn):
+        if mark[n] > 0.0:
+            for i in range(3):
+                lml += d.mass[n] * d.gs_v0[n, i] * d.gs_v0[n, i]
+    if not (lml > 0.0):
+        return
+    c = math.sqrt(max(vmv, 1e-300) / lml)
+    for n in range(nn):
+        if mark[n] > 0.0:
+            for i in range(3):
+                v[n, i] += c * d.gs_v0[n, i]
+
+
+@njit(cache=True)
+def elements_step(m, d, every, dt_elem, stiffening, n_deleted, lam_inc):
+    """The elements' critical step (s) the stepper uses: the element bound dt_elem (s) when
+    every <= 0, otherwise the guarded global estimate (module docstring): rho lam_e, rho (0..1]
+    updated by a power iteration when the step count is a multiple of every, and by BURST of
+    them, with the iterate seeded at the deleted elements, on a step that deleted n_deleted > 0
+    elements. stiffening: the Prony factor 1 + sum g (-). lam_inc (1/s^2): the Rayleigh
+    quotient of the last increment (dx . (f_int - the last f_int)) / (dx . M dx), another
+    lower bound of lam_max, and the one the motion excites: when (1 + MARGIN) lam_inc exceeds
+    the estimate, rho is raised to it at once and the iterate restarts from that increment."""
+    if every <= 0 or not (dt_elem < np.inf):
+        return dt_elem
+    lam_e = 4.0 / (dt_elem * dt_elem)
+    rho = d.clock[CK_GS_RATIO]
+    burst = n_deleted > 0 and rho > 0.0
+    if burst or int(d.clock[CK_STEPS]) % every == 0:
+        if burst:
+            seed_deleted(m, d)
+        lam_rq = 0.0
+        for _ in range(BURST if burst else 1):
+            lam_rq = power_iteration(m, d, stiffening)
+        if rho > 0.0:
+            rho = max((1.0 + MARGIN) * lam_rq / lam_e, rho if burst else (1.0 - DECAY) * rho)
+        else:
+            rho = 1.0
+        rho = min(max(rho, RHO_MIN), 1.0)
+        d.clock[CK_GS_RATIO] = rho
+    if rho <= 0.0:
+        return dt_elem
+    if (1.0 + MARGIN) * lam_inc > rho * lam_e:
+        rho = min(1.0, (1.0 + MARGIN) * lam_inc / lam_e)
+        d.clock[CK_GS_RATIO] = rho
+        d.gs_v[...] = d.dx_prev
+    return dt_elem / math.sqrt(rho)
