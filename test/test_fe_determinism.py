@@ -16,7 +16,6 @@ import pkgutil
 import subprocess
 import sys
 
-import numpy as np
 
 import corneal_cut_sim.fe
 

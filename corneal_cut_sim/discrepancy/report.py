@@ -9,7 +9,7 @@ import yaml
 
 from corneal_cut_sim.discrepancy.catalog import BASE, NONE, UNEXPLAINED, overrides_for
 from corneal_cut_sim.discrepancy.residuals import PHASES, phase_masks
-from corneal_cut_sim.units import condition_label, m_s_to_mm_s, pa_to_mmhg
+from corneal_cut_sim.units import m_s_to_mm_s, pa_to_mmhg
 
 
 def _rms(a):
@@ -125,7 +125,7 @@ def build_json(problem, result, wall_s):
 
 
 def _markdown(rep):
-    lines = [f"# Discrepancy report\n", f"**Effect: `{rep['effect']}`**\n"]
+    lines = ["# Discrepancy report\n", f"**Effect: `{rep['effect']}`**\n"]
     if rep["reduced_analysis"]:
         lines.append(f"Reduced analysis: {rep['reduced_analysis']}.\n")
     lines.append("| parameter | value | stderr | unit |\n|---|---|---|---|")

@@ -1,7 +1,6 @@
 """Twin experiments: measured runs made by the model itself, one effect switched on at a
 magnitude drawn from a realistic range, with the paper's sensor noise (0.01 N RMS at 200 Hz)
 and a small random offset per run. The test suite and ``bench --discrepancy`` share them."""
-import numpy as np
 
 from corneal_cut_sim.discrepancy.catalog import candidate, overrides_for
 from corneal_cut_sim.discrepancy.inputs import Run
