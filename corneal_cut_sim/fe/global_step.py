@@ -30,7 +30,7 @@ stiffening (and softening) at every step between the updates:
 
 The step then is safety x 2 / sqrt(lam_hat) (with the contact springs in series, see
 ``stepper.stable_step``); an instability needs lam_hat below 0.81 lam_max at safety 0.9. The
-Prony overstress stiffens the element by at most 1 + sum g (``viscoelastic.stable_step_factor``),
+Prony overstress stiffens the element by at most 1 + sum g (``viscoelastic.stiffening_bound``),
 which multiplies lam_RQ. Follower-pressure load stiffness is not counted (as in the element
 bound).
 """
@@ -59,6 +59,15 @@ RHO_MIN = 1.0 / 1.6 ** 2
 def initial_iterate(nn):
     """A fixed starting iterate (nn, 3): the same on every run (reproducible steps)."""
     return np.random.default_rng(20261223).standard_normal((nn, 3))
+
+
+@njit(cache=True, inline="always")
+def _node_force(rows, node_ptr, node_slot, n, i):
+    """Component i of node n's assembled force (N) from the element-force rows (8 ne, 3)."""
+    s = 0.0
+    for k in range(node_ptr[n], node_ptr[n + 1]):
+        s += rows[node_slot[k], i]
+    return s
 
 
 @njit(cache=True)
@@ -104,10 +113,7 @@ def power_iteration(m, d, stiffening):
         _probe_forces(m, d, d.x)
         for n in range(nn):
             for i in range(3):
-                s = 0.0
-                for k in range(m.node_ptr[n], m.node_ptr[n + 1]):
-                    s += rows[m.node_slot[k], i]
-                w[n, i] = s
+                w[n, i] = _node_force(rows, m.node_ptr, m.node_slot, n, i)
     else:
         w[...] = d.f_int
     xp = d.gs_x
@@ -119,10 +125,8 @@ def power_iteration(m, d, stiffening):
     for n in range(nn):
         mn = d.mass[n]
         for i in range(3):
-            s = 0.0
-            for k in range(m.node_ptr[n], m.node_ptr[n + 1]):
-                s += rows[m.node_slot[k], i]
-            w[n, i] = (s - w[n, i]) / (h * mn) if mn > 0.0 else 0.0
+            f = _node_force(rows, m.node_ptr, m.node_slot, n, i)
+            w[n, i] = (f - w[n, i]) / (h * mn) if mn > 0.0 else 0.0
         for j in range(m.bc_ptr[n], m.bc_ptr[n + 1]):
             w[n, m.bc_dofs[j] - 3 * n] = 0.0
         for i in range(3):

@@ -21,8 +21,9 @@ class ExplicitSolver:
     adaptive dynamic-relaxation damping (quasi-static solves). dt_max: upper bound of the
     adaptive step (s). dt_fixed: a fixed step (s), which must stay below the stable limit.
     safety: fraction of the critical step used. global_every: steps between two updates of
-    the global stable-step estimate (:mod:`global_step`); 0 uses the element bound alone. The state (:class:`bundles.State`, allocated
-    by :meth:`reset`) is ``self.state``; its arrays are also attributes: ``solver.x``.
+    the global stable-step estimate (:mod:`global_step`); 0 uses the element bound alone. The
+    state (:class:`bundles.State`, allocated by :meth:`reset`) is ``self.state``; its arrays are
+    also attributes: ``solver.x``.
     """
 
     def __init__(self, model, damping=0.0, adaptive_dr=False, dt_max=math.inf, dt_fixed=0.0,

@@ -15,13 +15,14 @@ import numpy as np
 from numba import njit, prange
 
 from corneal_cut_sim.fe.global_step import elements_step
-from corneal_cut_sim.fe.kernels import (CK_ALPHA, CK_CONTACT_LAM, CK_DT, CK_DTCRIT, CK_STEPS, CK_T,
-                                        DT_ABOVE_STABLE, EN_DAMP, EN_EXT, EN_HG, EN_KIN, INVERTED,
-                                        MAX_STEPS, NONFINITE, OK, add_embedded_contact_chunked,
-                                        add_follower_pressure, add_rigid_contact, check_breach,
-                                        delete_failed, element_forces, interp)
+from corneal_cut_sim.fe.kernels import (CK_ALPHA, CK_CONTACT_LAM, CK_DT, CK_DTCRIT, CK_STEPS,
+                                        CK_T, DT_ABOVE_STABLE, EN_DAMP, EN_EXT, EN_HG, EN_KIN,
+                                        INVERTED, MAX_STEPS, NONFINITE, OK,
+                                        add_embedded_contact_chunked, add_follower_pressure,
+                                        add_rigid_contact, check_breach, delete_failed,
+                                        element_forces, interp)
 from corneal_cut_sim.fe.material import P_G0
-from corneal_cut_sim.fe.viscoelastic import viscoelastic_forces
+from corneal_cut_sim.fe.viscoelastic import stiffening_bound, viscoelastic_forces
 
 
 #: The nodal passes: two per step, each fused over the nodes (gather and loads; velocity,
@@ -33,12 +34,12 @@ from corneal_cut_sim.fe.viscoelastic import viscoelastic_forces
 #: with blocked ones (0.33 -> 0.36x the bare kernel); 2k elements (2,548 nodes): 8.3 serial,
 #: 7.3 blocked.
 NODE_BLOCK = 512
-#: fall per step of the contact springs' frequency^2 held by stable_step once they leave (-)
-CONTACT_RELEASE = 0.01
 NODAL_PARALLEL_MIN = 8192
 #: sums per block: (num, den, w) of the gather; (m v^2, the bcs' damping, w, ke, the bcs'
 #: work) of the motion
 _N_SUMS = 5
+#: fall per step of the contact springs' frequency^2 held by stable_step once they leave (-)
+CONTACT_RELEASE = 0.01
 
 
 @njit(cache=True, inline="always")
@@ -278,12 +279,12 @@ def stable_step(d, c, dt_elem, dt_contact, t):
     frequencies add), kept in the clock. The springs' frequency is held as nodes leave contact,
     falling by CONTACT_RELEASE per step: a node that bounces off comes back within a few steps,
     and a free step several times its spring's critical one (the elements' global step, without
-    contact) pumps energy into it; a pressed block chattered off its plane that way. The step taken from time t (s) is dt_fixed, cut to
-    land on t_end, or dt_want = min(dt_max, safety dt_crit) balanced over what is left to
-    t_end: (t_end - t) / ceil((t_end - t) / dt_want). Equal steps, not a short one at the end:
-    central differences with a short step before each long one (the interval of every advance
-    call) grew a mode at 0.86 of its critical step, with a step below the critical step
-    throughout. Returns (dt_crit, dt) s."""
+    contact) pumps energy into it; a pressed block chattered off its plane that way. The step
+    taken from time t (s) is dt_fixed, cut to land on t_end, or dt_want = min(dt_max, safety
+    dt_crit) balanced over what is left to t_end: (t_end - t) / ceil((t_end - t) / dt_want).
+    Equal steps, not a short one at the end: central differences with a short step before each
+    long one (the interval of every advance call) grew a mode at 0.86 of its critical step, with
+    a step below the critical step throughout. Returns (dt_crit, dt) s."""
     lam_c = 4.0 / dt_contact ** 2 if dt_contact < np.inf else 0.0
     lam_c = max(lam_c, (1.0 - CONTACT_RELEASE) * d.clock[CK_CONTACT_LAM])
     d.clock[CK_CONTACT_LAM] = lam_c
@@ -361,9 +362,7 @@ def advance(m, d, c):
     nn = d.mass.shape[0]
     nblocks = (nn + NODE_BLOCK - 1) // NODE_BLOCK if nn >= NODAL_PARALLEL_MIN else 0
     sums = np.zeros((nblocks, _N_SUMS))  # the blocks' sums (none for serial passes)
-    prony_sum = 0.0
-    for i in range(m.prony_g.shape[0]):
-        prony_sum += m.prony_g[i]
+    stiffening = stiffening_bound(m.prony_g)  # 1 without a Prony series
     while d.clock[CK_T] < c.t_end * (1.0 - 1e-12) - 1e-15:
         if steps >= c.max_steps:
             return MAX_STEPS, steps
@@ -376,7 +375,7 @@ def advance(m, d, c):
         num, den, w_ext_old = assemble(m, d, min(t, c.hold_time), sums)
         # before the contact, which damages the cut elements after their forces were taken
         lam_inc = num / den if den > 0.0 else 0.0
-        dt_elem = elements_step(m, d, c.global_every, dt_elem, 1.0 + prony_sum, n_deleted,
+        dt_elem = elements_step(m, d, c.global_every, dt_elem, stiffening, n_deleted,
                                 lam_inc)
         dt_contact = contact(m, d, t)
         dt_crit, dt = stable_step(d, c, dt_elem, dt_contact, t)

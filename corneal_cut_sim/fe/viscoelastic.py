@@ -44,12 +44,18 @@ _NSCRATCH = MAX_TERMS * _NCOEF
 
 
 @njit(cache=True)
-def stable_step_factor(g):
-    """1 / sqrt(1 + sum g) (-): the critical step's factor for the Prony fractions g (nt,)."""
+def stiffening_bound(g):
+    """1 + sum g (-): the most the Prony fractions g (nt,) stiffen the instantaneous tangent."""
     s = 0.0
     for i in range(g.shape[0]):
         s += g[i]
-    return 1.0 / math.sqrt(1.0 + s)
+    return 1.0 + s
+
+
+@njit(cache=True)
+def stable_step_factor(g):
+    """1 / sqrt(1 + sum g) (-): the critical step's factor for the Prony fractions g (nt,)."""
+    return 1.0 / math.sqrt(stiffening_bound(g))
 
 
 @njit(cache=True, inline="always")
