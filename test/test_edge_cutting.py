@@ -146,8 +146,8 @@ def _one_point_box(rise=3e-5, release=1e-4, spacing=3e-5):
 
 def _contact_of_one_point(m, mesh, x, seeded, p, tip):
     """One call of the contact kernel on point p alone, the blade at tip (3,) m at rest, unit
-    nodal masses: (the springs' critical step s, the wrench on the blade (6,), the scratch
-    node_k after the call)."""
+    nodal masses: (the springs' critical step s, the wrench on the blade (6,), the springs'
+    active stiffness on each node, node_k (nn,) N/m, after the call)."""
     wp, wn = (np.ascontiguousarray(a) for a in K.world_planes(tip, np.eye(3)))
     one = [np.ascontiguousarray(a[p:p + 1]) for a in (seeded.elem, seeded.n, seeded.gated)]
     npts = np.bincount(seeded.elem, minlength=mesh.n_elems)
@@ -178,7 +178,9 @@ def test_contact_step_and_force_of_a_point_on_a_face_and_on_an_edge():
     dt_c, w, node_k = _contact_of_one_point(m, mesh, x, seeded, p, tip)
     assert w[2] == pytest.approx(-m.cut_k * g, rel=1e-6)  # pushed out through the face (+z)
     assert dt_c == pytest.approx(dt_one, rel=1e-12)
-    assert not node_k.any()
+    k_a = np.zeros(mesh.n_nodes)
+    k_a[mesh.elems[e]] = max(m.cut_k, cap / (d_u - d_c)) * seeded.n[p]
+    np.testing.assert_allclose(node_k, k_a, rtol=1e-12, atol=0.0)  # k N_a on its nodes
     # on the mid-plane, half the rise behind both edges: on the law of edge plane 2
     half_w, length = 0.5 * K.full_width_m, K.full_width_at_m
     tip = xp + np.array([0.5 * d_c * np.hypot(half_w, length) / half_w, 0.0, 0.0])
@@ -211,18 +213,22 @@ def _drive_one_point(rise, release, spacing, samples=20001):
     # the active stiffness of the one point: k N_a on each node (unit masses), k the law's
     # steepest slope
     dt_one = 2.0 / np.sqrt(max(m.cut_k, cap / (d_u - d_c)) * seeded.n[p].max())
+    k_a = np.zeros(mesh.n_nodes)
+    k_a[mesh.elems[e]] = max(m.cut_k, cap / (d_u - d_c)) * seeded.n[p]
     for t in ts:
         f_ext, wrench = np.zeros_like(x), np.zeros((1, 6))
+        node_k[:] = 0.0  # the caller zeroes it
         dt_c, _ = add_embedded_contact(
             m.conn, m.cut_law, m.cut_k, m.body_ptr, m.plane_cuts, 0.0, 1e-6,
             one[0], np.array([0, 1]), one[1], one[2], npts,
             x, np.zeros_like(x), mass, t, alive, wp, wn, vel, tip0[None].copy(), clock,
             dmg, cut, gmax, ncut, node_k, run_hit, f_ext, wrench, en)
-        assert not node_k.any()  # the scratch is left zero
         if np.any(wrench) and not cut[0]:  # in contact: the step of its springs
             assert dt_c == pytest.approx(dt_one, rel=1e-12)
+            np.testing.assert_allclose(node_k, k_a, rtol=1e-12, atol=0.0)
         elif not np.any(wrench):
             assert dt_c == np.inf
+            assert not node_k.any()
         force.append(wrench[0, :3].copy())
         if cut[0]:
             break

@@ -122,3 +122,72 @@ def test_bad_global_every_is_rejected():
         ExplicitSolver(_plate(), global_every=-1)
     with pytest.raises(FEInputError, match="global_every"):
         ExplicitSolver(_plate(), global_every=2.5)
+
+
+def _pressed_plate(k_scale):
+    """The pulled plate of _plate with a rigid wall coming down on a 1 x 1 mm patch of its top
+    face (contact_set), 0.06 mm over T_RAMP after touching at 0.2 T_RAMP; contact stiffness
+    k_scale times k0 = a top node's mass times the element bound's frequency^2 at rest.
+    Returns (model, k N/m)."""
+    mesh = structured_mesh(np.linspace(0, 3e-3, 7), np.linspace(0, 3e-3, 7),
+                           np.linspace(0, 0.69e-3, 3))
+    top = np.asarray(mesh.node_sets["z1"])
+    xy = mesh.nodes[top, :2]
+    mesh.node_sets["patch"] = top[np.all((xy >= 1e-3 - 1e-9) & (xy <= 2e-3 + 1e-9), axis=1)]
+    probe = ExplicitSolver(_plate(), global_every=0)
+    probe.step(1)
+    k0 = probe.mass[top].max() * 4.0 / _element_bound(probe) ** 2
+    v = 0.06e-3 / T_RAMP
+    wall = ((0.0, 0.0, 0.69e-3 + 0.2 * T_RAMP * v), (0.0, 0.0, -1.0), (0.0, 0.0, -v))
+    loads = Loads(fixed=[("x0", "x"), ("y0", "y"), ("z0", "z")],
+                  prescribed=[("x1", "x", 0.06 * 3e-3)],
+                  bc_amplitude=(np.array([0.0, T_RAMP]), np.array([0.0, 1.0])),
+                  planes=[wall], contact_set="patch", contact_stiffness=k_scale * k0)
+    return build_model(mesh, CorneaMaterial(), loads, mass_scale_factor=1e4), k_scale * k0
+
+
+def _true_critical_step_in_contact(s, k):
+    """As _true_critical_step, with the wall's springs: k along z at the nodes it pushed on
+    the last step (the state's node_k_contact)."""
+    x0 = s.x.copy()
+    free = np.ones(x0.size, bool)
+    free[s.model.bc_dofs] = False
+    free &= np.repeat(s.mass > 0, 3)
+    idx = np.flatnonzero(free)
+    h = 1e-10
+    kk = np.zeros((idx.size, idx.size))
+    for j, dof in enumerate(idx):
+        xp, xm = x0.copy(), x0.copy()
+        xp.ravel()[dof] += h
+        xm.ravel()[dof] -= h
+        kk[:, j] = (_internal(s, xp) - _internal(s, xm)).ravel()[idx] / (2 * h)
+    kc = np.zeros(x0.shape)
+    kc[:, 2] = np.where(s.node_k_contact > 0, k, 0.0)
+    m = np.repeat(s.mass, 3)[idx]
+    lam = np.linalg.eigvalsh((0.5 * (kk + kk.T) + np.diag(kc.ravel()[idx]))
+                             / np.sqrt(np.outer(m, m)))[-1]
+    return 2.0 / np.sqrt(lam)
+
+
+@pytest.mark.parametrize("k_scale", [1.0, 4.0])
+def test_estimate_counts_the_contact_springs(k_scale):
+    """The pulled plate with a wall pressing a patch of its top face, springs as stiff as the
+    elements (k_scale 1) or stiffer (4), checked against dense eigen-solves of M^-1 (K + K_c)
+    at 4 instants after first contact.
+
+    Expected: the springs matter (at some instant the true step with them is below 0.9x the
+    one without); the step used never exceeds the true one; by the end of the ramp it is above
+    0.8x it (measured 0.83-0.85, where the 1.6x cap on the element bound binds)."""
+    model, k = _pressed_plate(k_scale)
+    s = ExplicitSolver(model, damping=200.0)
+    ratios = []
+    for t in (0.4, 0.7, 1.0, 1.4):
+        s.advance_to(t * T_RAMP)
+        s.step(1)
+        assert s.node_k_contact.max() == pytest.approx(k, rel=1e-12)  # one spring a node
+        used = s.clock[K.CK_DTCRIT]
+        true = _true_critical_step_in_contact(s, k)
+        ratios.append(true / _true_critical_step(s))
+        assert used <= true * 1.001, (t, used, true)
+    assert min(ratios) < 0.9, ratios
+    assert used >= 0.8 * true, (used, true)

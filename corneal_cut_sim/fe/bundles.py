@@ -102,7 +102,8 @@ class State(NamedTuple):
     cpt_nlo: np.ndarray      # (nch, 8) least shape-function values over each chunk
     cpt_nhi: np.ndarray      # (nch, 8) largest
     cpt_hit: np.ndarray      # (nr,) scratch: the runs with a point in contact
-    node_k_contact: np.ndarray  # (nn,) N/m scratch: the points' active stiffness on each node
+    node_k_contact: np.ndarray  # (nn,) N/m the springs' active stiffness on each node
+    contact_k_hold: np.ndarray  # (nn,) N/m the same, held as they leave (stepper.hold_contact)
     elem_npts: np.ndarray    # (ne,) points on each element's section
     cpt_cut: np.ndarray      # (np,) uint8, 1 once cut
     cpt_gmax: np.ndarray     # (np,) m largest penetration
@@ -117,6 +118,7 @@ class State(NamedTuple):
     # the global stable-step estimate's power iteration (fe.global_step)
     gs_v: np.ndarray         # (nn, 3) the iterate, M-normalised
     gs_v0: np.ndarray        # (nn, 3) its fixed start (fe.global_step.initial_iterate)
+    gs_k: np.ndarray         # (nn,) N/m contact_k_hold at its last update
     gs_w: np.ndarray         # (nn, 3) scratch: M^-1 K v
     gs_x: np.ndarray         # (nn, 3) m scratch: the probed coordinates
     gs_fe: np.ndarray        # (ne, 8, 3) N scratch: the probe's element forces

@@ -9,30 +9,41 @@ band) the assembled whole-eye model's critical step, from dense eigen-solves of 
 The shortcut of taking the thinnest dimension as the length (LS-DYNA's V / A_max) is no
 bound: on small uniform meshes its step was 0.66-0.95x the critical one.
 
-So, like Abaqus/Explicit's global estimator, the stepper keeps an iterate v of M^-1 K (free
-dofs) and takes one power iteration every ``Controls.global_every`` steps:
+So, like Abaqus/Explicit's global estimator, the stepper keeps an iterate v of M^-1 (K + D)
+(free dofs) and takes one power iteration every ``Controls.global_every`` steps:
 
-    w = M^-1 (f_int(x + h v) - f_int(x)) / h,   lam_RQ = (v . M w) / (v . M v) <= lam_max,
+    w = M^-1 (f_int(x + h v) - f_int(x)) / h + M^-1 D v,   lam_RQ = (v . M w) / (v . M v),
 
-with h v of at most PERTURB_REL times the shortest element length. The Rayleigh quotient
-reaches lam_max from below, so the estimate is guarded. It is kept as the ratio
+with h v of at most PERTURB_REL times the shortest element length. D = diag(k_a) holds the
+contact springs' stiffness on each node as the stepper holds it (``stepper.hold_contact``:
+k_a = sum over the points in contact of k N_a, falling by CONTACT_RELEASE per step once they
+leave): the springs' stiffness K_c is at most D (``kernels.add_embedded_contact_chunked``), so
+lam_max(M^-1 (K + D)) bounds the assembled model's highest frequency with its contact. The
+element bound and the springs' bound max_a k_a / m_a add (frequencies in series), a loose sum
+where the blade's springs and the stiffest elements sit at different nodes: on the whole eye
+at 0.5-2.2 mm of the cut, dense eigen-solves gave a critical step of M^-1 (K + D) 1.19-1.25x the
+series sum of the elements' true frequency and the springs'. The Rayleigh quotient reaches
+lam_max from below, so the estimate lam_hat is guarded. It is kept as the ratio
 rho = lam_hat / lam_e to the element bound lam_e = (2 / dt_e)^2, which follows the material's
 stiffening (and softening) at every step between the updates:
 
-* it starts at rho = 1, the element bound;
-* at each update rho falls by at most DECAY, and not below (1 + MARGIN) lam_RQ / lam_e;
+* it starts at the series bound, lam_e + max_a k_a / m_a;
+* at each update it falls by at most DECAY from the frequency the last step used, and not
+  below (1 + MARGIN) lam_RQ;
 * a step that deletes elements (their nodes lose mass, and a mode may become local there)
   seeds the iterate at their nodes and takes BURST iterations; rho does not fall then;
 * the increment of every step is a trial vector too: its quotient (the adaptive damping's,
   ``stepper.assemble``) raises rho at once when it exceeds the estimate, and the iterate then
   restarts from it (a mode the motion excites, such as one left behind by a sudden release);
-* rho <= 1: the step is never below the element bound.
+* rho >= RHO_MIN: the step is at most 1.6x the element bound;
+* between updates, springs that came into contact (or stiffened) since the last update add
+  in series: lam <= lam_hat + max_a (k_a - k_a at the update)_+ / m_a (Weyl's inequality),
+  and lam never exceeds the series bound (``stepper.stable_step``).
 
-The step then is safety x 2 / sqrt(lam_hat) (with the contact springs in series, see
-``stepper.stable_step``); an instability needs lam_hat below 0.81 lam_max at safety 0.9. The
-Prony overstress stiffens the element by at most 1 + sum g (``viscoelastic.stiffening_bound``),
-which multiplies lam_RQ. Follower-pressure load stiffness is not counted (as in the element
-bound).
+The step then is safety x 2 / sqrt(lam); an instability needs the estimate below 0.81 lam_max
+at safety 0.9. The Prony overstress stiffens the element by at most 1 + sum g
+(``viscoelastic.stiffening_bound``), which multiplies the elements' part of lam_RQ.
+Follower-pressure load stiffness is not counted (as in the element bound).
 """
 import math
 
@@ -40,7 +51,7 @@ import numpy as np
 from numba import njit
 
 from corneal_cut_sim.fe.element_kernel import element_forces
-from corneal_cut_sim.fe.kernels import CK_GS_RATIO, CK_STEPS
+from corneal_cut_sim.fe.kernels import CK_GS_LAM, CK_GS_RATIO, CK_STEPS
 
 #: the probe displacement's largest component over the shortest element length (-)
 PERTURB_REL = 1e-6
@@ -90,10 +101,11 @@ def _probe_forces(m, d, x):
 
 @njit(cache=True)
 def power_iteration(m, d, stiffening):
-    """One power iteration on M^-1 K at the current coordinates: d.gs_v (nn, 3) becomes
-    M^-1 K v, M-normalised. f_int(x) is d.f_int, unless the material has a Prony series (the
-    stepper's forces include its overstress), when it is evaluated here too. stiffening: the
-    factor (>= 1) on the quotient. Returns lam_RQ (1/s^2), 0 if the iterate vanished (it is
+    """One power iteration on M^-1 (K + D) at the current coordinates, D = diag(d.gs_k) (nn,)
+    N/m the contact springs' bound: d.gs_v (nn, 3) becomes M^-1 (K + D) v, M-normalised.
+    f_int(x) is d.f_int, unless the material has a Prony series (the stepper's forces include
+    its overstress), when it is evaluated here too. stiffening: the factor (>= 1) on the
+    elements' part of the quotient. Returns lam_RQ (1/s^2), 0 if the iterate vanished (it is
     then started again)."""
     v, w = d.gs_v, d.gs_w
     nn = v.shape[0]
@@ -121,18 +133,22 @@ def power_iteration(m, d, stiffening):
         for i in range(3):
             xp[n, i] = d.x[n, i] + h * v[n, i]
     _probe_forces(m, d, xp)
-    vmw = vmv = 0.0
+    vmw = vdv = vmv = 0.0
     for n in range(nn):
         mn = d.mass[n]
+        kn = d.gs_k[n] / mn if mn > 0.0 else 0.0
         for i in range(3):
             f = _node_force(rows, m.node_ptr, m.node_slot, n, i)
             w[n, i] = (f - w[n, i]) / (h * mn) if mn > 0.0 else 0.0
         for j in range(m.bc_ptr[n], m.bc_ptr[n + 1]):
             w[n, m.bc_dofs[j] - 3 * n] = 0.0
+            v[n, m.bc_dofs[j] - 3 * n] = 0.0
         for i in range(3):
             if mn > 0.0:
                 vmw += mn * v[n, i] * w[n, i]
+                vdv += mn * kn * v[n, i] * v[n, i]
                 vmv += mn * v[n, i] * v[n, i]
+                w[n, i] += kn * v[n, i]
     if not (vmv > 0.0 and math.isfinite(vmw)):
         v[...] = d.gs_v0
         return 0.0
@@ -147,7 +163,7 @@ def power_iteration(m, d, stiffening):
     for n in range(nn):
         for i in range(3):
             v[n, i] = w[n, i] * scale
-    return max(vmw / vmv, 0.0) * stiffening
+    return max(vmw * stiffening + vdv, 0.0) / vmv
 
 
 @njit(cache=True)
@@ -182,36 +198,45 @@ def seed_deleted(m, d):
 
 
 @njit(cache=True)
-def elements_step(m, d, every, dt_elem, stiffening, n_deleted, lam_inc):
-    """The elements' critical step (s) the stepper uses: the element bound dt_elem (s) when
-    every <= 0, otherwise the guarded global estimate (module docstring): rho lam_e, rho (0..1]
-    updated by a power iteration when the step count is a multiple of every, and by BURST of
-    them, with the iterate seeded at the deleted elements, on a step that deleted n_deleted > 0
-    elements. stiffening: the Prony factor 1 + sum g (-). lam_inc (1/s^2): the Rayleigh
-    quotient of the last increment (dx . (f_int - the last f_int)) / (dx . M dx), another
-    lower bound of lam_max, and the one the motion excites: when (1 + MARGIN) lam_inc exceeds
-    the estimate, rho is raised to it at once and the iterate restarts from that increment."""
+def global_estimate(m, d, every, dt_elem, stiffening, n_deleted, lam_inc):
+    """The guarded global estimate lam_hat (1/s^2) of the highest frequency^2 of M^-1 (K + D)
+    (module docstring), 0 when every <= 0 (the stepper then takes the series bound). dt_elem
+    (s): the element bound's step; rho = lam_hat / lam_e is updated by a power iteration when
+    the step count is a multiple of every (D then taken from the held springs,
+    d.contact_k_hold, into d.gs_k), and by BURST of them, with the iterate seeded at the
+    deleted elements, on a step that deleted n_deleted > 0 elements. stiffening: the Prony
+    factor 1 + sum g (-). lam_inc (1/s^2): the Rayleigh quotient of the last increment
+    (dx . (f_int - the last f_int)) / (dx . M dx), another lower bound of lam_max, and the one
+    the motion excites: when (1 + MARGIN) lam_inc exceeds the estimate, rho is raised to it at
+    once and the iterate restarts from that increment."""
     if every <= 0 or not (dt_elem < np.inf):
-        return dt_elem
+        return 0.0
     lam_e = 4.0 / (dt_elem * dt_elem)
     rho = d.clock[CK_GS_RATIO]
     burst = n_deleted > 0 and rho > 0.0
     if burst or int(d.clock[CK_STEPS]) % every == 0:
+        lam_c = 0.0  # the springs' bound at the update
+        for n in range(d.mass.shape[0]):
+            k = d.contact_k_hold[n]
+            d.gs_k[n] = k
+            if k > 0.0 and d.mass[n] > 0.0:
+                lam_c = max(lam_c, k / d.mass[n])
         if burst:
             seed_deleted(m, d)
         lam_rq = 0.0
         for _ in range(BURST if burst else 1):
             lam_rq = power_iteration(m, d, stiffening)
-        if rho > 0.0:
-            rho = max((1.0 + MARGIN) * lam_rq / lam_e, rho if burst else (1.0 - DECAY) * rho)
+        lam_used = d.clock[CK_GS_LAM]
+        if rho > 0.0 and lam_used > 0.0:
+            lam = max((1.0 + MARGIN) * lam_rq, lam_used if burst else (1.0 - DECAY) * lam_used)
         else:
-            rho = 1.0
-        rho = min(max(rho, RHO_MIN), 1.0)
+            lam = lam_e + lam_c
+        rho = min(max(lam / lam_e, RHO_MIN), 1.0 + lam_c / lam_e)
         d.clock[CK_GS_RATIO] = rho
     if rho <= 0.0:
-        return dt_elem
+        return 0.0
     if (1.0 + MARGIN) * lam_inc > rho * lam_e:
-        rho = min(1.0, (1.0 + MARGIN) * lam_inc / lam_e)
+        rho = (1.0 + MARGIN) * lam_inc / lam_e
         d.clock[CK_GS_RATIO] = rho
         d.gs_v[...] = d.dx_prev
-    return dt_elem / math.sqrt(rho)
+    return rho * lam_e

@@ -26,8 +26,9 @@ CK_T, CK_DT, CK_STEPS, CK_ALPHA, CK_DTCRIT, CK_BREACHED = 0, 1, 2, 3, 4, 5
 # the global stable-step estimate (fe.global_step): its ratio to the element bound's
 # (2 / dt_e)^2 (0 = none yet)
 CK_GS_RATIO = 6
-# the contact springs' (2 / dt_c)^2 as held by the stable step (1/s^2; stepper.stable_step)
-CK_CONTACT_LAM = 7
+# the frequency^2 (1/s^2) the stable step took from the global estimate on the last step (0:
+# the series bound), from which the next update falls (fe.global_step.global_estimate)
+CK_GS_LAM = 7
 N_CK = 8
 
 
@@ -153,7 +154,7 @@ def _react(body_wrench, b, f0, f1, f2, a0, a1, a2):
 @njit(cache=True)
 def add_rigid_contact(nodes, body_ptr, plane_cuts, k_pen, mu, v_eps,
                       x, v, mass, t, plane_p, plane_n, body_v, body_ref,
-                      f_ext, body_wrench):
+                      f_ext, body_wrench, node_k):
     """Penalty contact of ``nodes`` with translating rigid convex bodies; regularised Coulomb
     friction.
 
@@ -164,8 +165,9 @@ def add_rigid_contact(nodes, body_ptr, plane_cuts, k_pen, mu, v_eps,
     -mu |f_n| v_t / sqrt(|v_t|^2 + v_eps^2) against its tangential velocity relative to the body.
     body_wrench (nb, 6) receives the force on each body (N) and its moment (N m) about
     body_ref[b] + body_v[b] t. plane_cuts (npl,): the planes' cutting flags (a node is pushed
-    through the least penetrated of all). Returns the smallest contact step 2 sqrt(m / k_pen)
-    (s).
+    through the least penetrated of all). node_k (nn,) N/m: k_pen is added at each node in
+    contact (the active stiffness, see :func:`add_embedded_contact_chunked`). Returns the
+    smallest contact step 2 sqrt(m / k_pen) (s).
     """
     for b in range(body_wrench.shape[0]):
         for c in range(6):
@@ -191,6 +193,7 @@ def add_rigid_contact(nodes, body_ptr, plane_cuts, k_pen, mu, v_eps,
             # reaction on the body and its moment about the moving reference point
             _react(body_wrench, b, f0, f1, f2, x[i, 0] - body_ref[b, 0] - s0,
                    x[i, 1] - body_ref[b, 1] - s1, x[i, 2] - body_ref[b, 2] - s2)
+            node_k[i] += k_pen
             dt_c = min(dt_c, 2.0 * math.sqrt(mass[i] / k_pen))
     return dt_c
 
@@ -318,9 +321,11 @@ def add_embedded_contact_chunked(conn, cut_law, k_pt, body_ptr, plane_cuts, mu, 
     k bounds the law's slope on every branch: k_pt for the penalty and the rise (whose slope
     cap / d_c <= k_pt) and the secant unloading, cap / (d_u - d_c) for the softening, the larger
     of the two. A point coming into contact during the step starts at g = 0 with no force; the
-    bound counts it from the next step, as for the nodes of :func:`add_rigid_contact`. The
-    scratch node_k (nn,) N/m (zero on entry, left zero) sums k_a; run_hit (nr,) lists the runs
-    with a point in contact. Returns (the springs' critical step s, inf without contact; the
+    bound counts it from the next step, as for the nodes of :func:`add_rigid_contact`. k_a is
+    added to node_k (nn,) N/m (the caller zeroes it; the stepper's stable step holds it and
+    the global estimate counts it, fe.global_step), which the step above reads: it includes
+    what :func:`add_rigid_contact` added before. run_hit (nr,) lists the runs with a point in
+    contact. Returns (the springs' critical step s, inf without contact; the
     layer's load N: the sum of the normal contact forces on the points of the posterior layer
     before the puncture, for :func:`check_breach`).
     """
@@ -439,8 +444,4 @@ def add_embedded_contact_chunked(conn, cut_law, k_pt, body_ptr, plane_cuts, mu, 
             n = conn[e, a]
             if mass[n] > 0.0 and node_k[n] > 0.0:
                 dt_c = min(dt_c, 2.0 * math.sqrt(mass[n] / node_k[n]))
-    for h in range(n_hit):
-        e = cpt_elem[cpt_run[run_hit[h]]]
-        for a in range(8):
-            node_k[conn[e, a]] = 0.0
     return dt_c, layer_load

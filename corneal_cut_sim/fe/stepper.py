@@ -14,8 +14,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from corneal_cut_sim.fe.global_step import elements_step
-from corneal_cut_sim.fe.kernels import (CK_ALPHA, CK_CONTACT_LAM, CK_DT, CK_DTCRIT, CK_STEPS,
+from corneal_cut_sim.fe.global_step import global_estimate
+from corneal_cut_sim.fe.kernels import (CK_ALPHA, CK_DT, CK_DTCRIT, CK_GS_LAM, CK_STEPS,
                                         CK_T, DT_ABOVE_STABLE, EN_DAMP, EN_EXT, EN_HG, EN_KIN,
                                         INVERTED, MAX_STEPS, NONFINITE, OK,
                                         add_embedded_contact_chunked, add_follower_pressure,
@@ -38,7 +38,7 @@ NODAL_PARALLEL_MIN = 8192
 #: sums per block: (num, den, w) of the gather; (m v^2, the bcs' damping, w, ke, the bcs'
 #: work) of the motion
 _N_SUMS = 5
-#: fall per step of the contact springs' frequency^2 held by stable_step once they leave (-)
+#: fall per step of a node's contact stiffness held by hold_contact once its springs leave (-)
 CONTACT_RELEASE = 0.01
 
 
@@ -247,18 +247,19 @@ def assemble(m, d, t_load, sums):
 def contact(m, d, t):
     """Contact at time t (s): contact nodes and cut points against the rigid bodies
     (penalty, friction), the cutting of the points and the puncture check on the posterior
-    layer's load. Adds to f_ext, sets body_wrench; returns the contact springs' critical step
-    (s), inf without contact."""
-    dt_contact = add_rigid_contact(
+    layer's load. Adds to f_ext, sets body_wrench and d.node_k_contact (the springs' active
+    stiffness on each node, N/m, from which the stable step follows: hold_contact)."""
+    d.node_k_contact[:] = 0.0
+    add_rigid_contact(
         # Model
         m.contact_nodes, m.body_ptr, m.plane_cuts, m.contact_stiffness, m.friction,
         m.friction_v_eps,
         # Data in
         d.x, d.v, d.mass, t, d.plane_p, d.plane_n, d.body_v, d.body_ref,
         # Data out
-        d.f_ext, d.body_wrench)
+        d.f_ext, d.body_wrench, d.node_k_contact)
     if d.cpt_elem.shape[0] > 0:
-        dt_cut, layer_load = add_embedded_contact_chunked(
+        _, layer_load = add_embedded_contact_chunked(
             # Model
             m.conn, m.cut_law, m.cut_k, m.body_ptr, m.plane_cuts, m.friction, m.friction_v_eps,
             # Data in
@@ -268,27 +269,49 @@ def contact(m, d, t):
             # Data out
             d.dmg, d.cpt_cut, d.cpt_gmax, d.elem_ncut, d.node_k_contact, d.cpt_hit, d.f_ext,
             d.body_wrench, d.en)
-        dt_contact = min(dt_contact, dt_cut)
         check_breach(layer_load, m.breach_force, d.clock)  # the points see it from the next step
-    return dt_contact
 
 
 @njit(cache=True)
-def stable_step(d, c, dt_elem, dt_contact, t):
-    """Stable step: the critical step of the elements and the contact springs in series (the
-    frequencies add), kept in the clock. The springs' frequency is held as nodes leave contact,
-    falling by CONTACT_RELEASE per step: a node that bounces off comes back within a few steps,
-    and a free step several times its spring's critical one (the elements' global step, without
-    contact) pumps energy into it; a pressed block chattered off its plane that way. The step
-    taken from time t (s) is dt_fixed, cut to land on t_end, or dt_want = min(dt_max, safety
-    dt_crit) balanced over what is left to t_end: (t_end - t) / ceil((t_end - t) / dt_want).
-    Equal steps, not a short one at the end: central differences with a short step before each
-    long one (the interval of every advance call) grew a mode at 0.86 of its critical step, with
-    a step below the critical step throughout. Returns (dt_crit, dt) s."""
-    lam_c = 4.0 / dt_contact ** 2 if dt_contact < np.inf else 0.0
-    lam_c = max(lam_c, (1.0 - CONTACT_RELEASE) * d.clock[CK_CONTACT_LAM])
-    d.clock[CK_CONTACT_LAM] = lam_c
-    dt_crit = dt_elem if lam_c == 0.0 else 1.0 / math.sqrt(1.0 / dt_elem ** 2 + 0.25 * lam_c)
+def hold_contact(d):
+    """The contact springs' stiffness on each node, held: d.contact_k_hold (nn,) N/m <-
+    max(d.node_k_contact, (1 - CONTACT_RELEASE) d.contact_k_hold). A node that bounces off
+    comes back within a few steps, and a free step several times its spring's critical one
+    (the elements' global step, without contact) pumps energy into it: a pressed block chattered
+    off its plane that way. Returns (lam_c, lam_new) 1/s^2: the springs' bound max_a k_a / m_a
+    and that of their stiffening since the global estimate's last update, max_a (k_a -
+    d.gs_k[a])_+ / m_a."""
+    lam_c = lam_new = 0.0
+    for n in range(d.mass.shape[0]):
+        k = max(d.node_k_contact[n], (1.0 - CONTACT_RELEASE) * d.contact_k_hold[n])
+        d.contact_k_hold[n] = k
+        mn = d.mass[n]
+        if k > 0.0 and mn > 0.0:
+            lam_c = max(lam_c, k / mn)
+            lam_new = max(lam_new, (k - d.gs_k[n]) / mn)
+    return lam_c, lam_new
+
+
+@njit(cache=True)
+def stable_step(d, c, dt_elem, lam_hat, lam_c, lam_new, t):
+    """Stable step from time t (s). The highest frequency^2 lam is the series bound of the
+    elements (dt_elem s, their bound) and the held contact springs (lam_c, see hold_contact),
+    lam_e + lam_c, or, with the global estimate lam_hat > 0 (1/s^2, fe.global_step), lam_hat
+    plus the springs' stiffening since its update lam_new, never above the series bound; it is
+    kept in the clock (CK_GS_LAM). dt_crit = 2 / sqrt(lam). The step taken is dt_fixed, cut to
+    land on t_end, or dt_want = min(dt_max, safety dt_crit) balanced over what is left to
+    t_end: (t_end - t) / ceil((t_end - t) / dt_want). Equal steps, not a short one at the end:
+    central differences with a short step before each long one (the interval of every advance
+    call) grew a mode at 0.86 of its critical step, with a step below the critical step
+    throughout. Returns (dt_crit, dt) s."""
+    if lam_hat > 0.0:
+        lam = min(4.0 / (dt_elem * dt_elem) + lam_c, lam_hat + lam_new)
+        d.clock[CK_GS_LAM] = lam
+        dt_crit = 2.0 / math.sqrt(lam)
+    elif lam_c > 0.0:
+        dt_crit = 1.0 / math.sqrt(1.0 / (dt_elem * dt_elem) + 0.25 * lam_c)
+    else:
+        dt_crit = dt_elem  # the element bound, bit for bit
     d.clock[CK_DTCRIT] = dt_crit
     left = c.t_end - t
     if c.dt_fixed > 0.0:
@@ -375,10 +398,11 @@ def advance(m, d, c):
         num, den, w_ext_old = assemble(m, d, min(t, c.hold_time), sums)
         # before the contact, which damages the cut elements after their forces were taken
         lam_inc = num / den if den > 0.0 else 0.0
-        dt_elem = elements_step(m, d, c.global_every, dt_elem, stiffening, n_deleted,
-                                lam_inc)
-        dt_contact = contact(m, d, t)
-        dt_crit, dt = stable_step(d, c, dt_elem, dt_contact, t)
+        lam_hat = global_estimate(m, d, c.global_every, dt_elem, stiffening, n_deleted,
+                                  lam_inc)
+        contact(m, d, t)
+        lam_c, lam_new = hold_contact(d)
+        dt_crit, dt = stable_step(d, c, dt_elem, lam_hat, lam_c, lam_new, t)
         if c.dt_fixed > dt_crit:
             return DT_ABOVE_STABLE, steps
         ke = motion(m, d, c, t, dt, dt_prev, num, den, w_ext_old, e_hg, sums)
