@@ -251,12 +251,15 @@ class CuttingCore:
             {"parameters": interface.parameter_values(self.config), "config": plain(self.config)},
             sort_keys=True))
         if session is None:
+            from corneal_cut_sim.scenario.insertion import warm_up
             from corneal_cut_sim.scenario.session import CuttingSession
             t0 = time.perf_counter()
             session = CuttingSession(self.config)
             self.get_logger().info(f"pressurised eye built in {time.perf_counter() - t0:.1f} s: "
                                    f"{len(session.mesh.elems)} elements, "
                                    f"IOP {self.p['iop_mmhg']:g} mmHg, mesh {self.p['mesh']}")
+            self.get_logger().info(f"warmed up in {warm_up(session, self.config):.1f} s (the "
+                                   "default insertion's first cut, then reset)")
         self.session = session
         self.recorder = self._make_recorder()
         self._rec_t0_ns = None

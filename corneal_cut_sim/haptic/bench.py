@@ -90,11 +90,16 @@ def percentiles_ms(lat_s):
 
 
 def _session(progress):
+    """(cfg, CuttingSession of the node's model), warmed up (scenario.insertion.warm_up): the
+    JIT's compilation on a cold cache falls outside the timings."""
     from corneal_cut_sim.config import build_config
+    from corneal_cut_sim.scenario.insertion import warm_up
     from corneal_cut_sim.scenario.session import CuttingSession
     cfg = build_config(overrides={"half": False})   # the node's model
     with progress.stage("bench --haptic: building the node's whole-eye model"):
-        return cfg, CuttingSession(cfg)
+        session = CuttingSession(cfg)
+        warm_up(session, cfg)
+    return cfg, session
 
 
 def in_process(session, cfg, seconds, progress, time_scale=1.0):

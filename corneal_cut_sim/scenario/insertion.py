@@ -12,6 +12,7 @@ relaxation), approach (`approach_m` to the surface), constant-speed insertion ov
 then the blade holds still for `hold_s`.
 """
 import math
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -104,6 +105,22 @@ def insertion_start_pose(cfg):
     lateral = np.array([0.0, 1.0, 0.0])
     rotation = np.column_stack([axis, lateral, np.cross(axis, lateral)])
     return entry - cfg.approach_m * axis, axis, rotation
+
+
+def warm_up(session, cfg, beyond_s=0.05):
+    """Step session through the start of cfg's insertion, from its start pose to beyond_s (s)
+    after the blade reaches the tissue (the cut points are seeded on the way), at the
+    sample rate, then reset it: on a cold cache the JIT compiles what a cut calls here (about
+    a second), not at the first cut of a live run. Returns the wall time (s)."""
+    t0 = time.perf_counter()
+    tip0, axis, rotation = insertion_start_pose(cfg)
+    dt = 1.0 / cfg.sample_rate_hz
+    n = int(math.ceil((cfg.approach_m / cfg.velocity_m_s + beyond_s) / dt))
+    session.place_blade(tip0, rotation)
+    for k in range(1, n + 1):
+        session.advance_to_pose(k * dt, tip0 + cfg.velocity_m_s * k * dt * axis, rotation)
+    session.reset()
+    return time.perf_counter() - t0
 
 
 class Insertion:
