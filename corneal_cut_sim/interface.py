@@ -266,7 +266,7 @@ PARAMETERS = {p.name: p for p in (
     Parameter("queue_capacity", 100, "exact: poses waiting for the solver before new ones "
               "are rejected (queue_full)", "-", (1, 100000)),
     Parameter("solver_threads", 0, "numba threads of the FE step; 0 = numba's default "
-              "(exact), 1 (teleop)", "-", (0, 256)),
+              "(one per core)", "-", (0, 256)),
     Parameter("marker_rate_hz", 20.0, f"rate of {MARKERS.name}; 0 = off", "Hz", (0.0, 100.0)),
     Parameter("diagnostics_rate_hz", 1.0, f"rate of {DIAGNOSTICS.name}", "Hz", (0.1, 100.0)),
     Parameter("expected_pose_rate_hz", 0.0, "input rate status: the expected pose rate, WARN "

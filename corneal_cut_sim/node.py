@@ -22,8 +22,9 @@ Modes (parameter ``mode``). ``teleop`` (the default, for a haptic master): every
 pose is answered at once, in the subscription callback, from the FE's latest local model
 (:mod:`corneal_cut_sim.haptic`: F = F0 + K (x - x0), through the output guard: clamp, rate
 limit, fade to zero on stale input or a solver fault); the FE runs on its own thread on the
-newest pose (latest pose wins), pinned to its own core where the OS allows, with one numba
-thread. ``exact`` (replay, validation): as follows.
+newest pose (latest pose wins), on numba's threads, and the executor thread answers at
+SCHED_FIFO where the OS allows (:mod:`corneal_cut_sim.haptic.placement`). ``exact`` (replay,
+validation): as follows.
 
 Threading rule (exact). The subscription callback (executor thread) only converts the message, runs
 the stateless checks and appends the pose to a FIFO of ``queue_capacity`` poses; a pose that
@@ -271,9 +272,7 @@ class CuttingCore:
         self._stop = False
         if self.mode == "teleop":
             self.teleop = self._make_teleop()
-            cpus = self.teleop.worker.cpus
-            pin = f"FE worker on core {sorted(cpus)}" if cpus else "FE worker not pinned"
-            self._how = f"teleop, {pin}, max force {self.p['max_force_n']:g} N"
+            self._how = f"teleop, max force {self.p['max_force_n']:g} N"
         else:
             self._worker = threading.Thread(target=self._run, name="cutting_node_fe",
                                             daemon=True)
@@ -370,23 +369,19 @@ class CuttingCore:
 
     # -- teleop -------------------------------------------------------------------------
     def _make_teleop(self):
-        """The TeleopCore: FE worker (started, on its own core where possible), guard."""
+        """The TeleopCore: FE worker (started), guard."""
         from corneal_cut_sim.haptic.teleop import make_teleop
-        split = placement.split()
-        self.cpu_split = split
         return make_teleop(self.session, self._model_lock, self.gate, self.p,
-                           cpus=split[0] if split else None,
                            after_update=self._after_update, on_fault=self._on_fe_fault)
 
     def place_executor_thread(self):
-        """Teleop, called on the thread that will spin: pin it off the FE's core and give it
-        SCHED_FIFO priority ``executor_priority`` where the OS grants them (logged)."""
-        pinned = bool(self.cpu_split) and placement.pin_this_thread(self.cpu_split[1])
+        """Teleop, called on the thread that will spin: SCHED_FIFO priority
+        ``executor_priority`` where the OS grants it (logged)."""
         prio = self.p["executor_priority"]
         rt = prio > 0 and placement.realtime_priority(prio)
-        where = f"pinned to {sorted(self.cpu_split[1])}" if pinned else "not pinned"
         how = f"SCHED_FIFO priority {prio}" if rt else "normal scheduling"
-        self.get_logger().info(f"executor thread: {where}, {how}")
+        self.get_logger().info(f"executor thread: {how}; FE worker on "
+                               f"{self.teleop.worker.solver_threads or 'numba default'} thread(s)")
 
     def _after_update(self, model, wrench_tip, acc):
         """Worker thread, model lock held: the state figures after an FE update."""
@@ -960,7 +955,7 @@ class CuttingCore:
                 ("rate_limit_active", g.rate_limit_active), ("rate_limited_poses",
                                                              g.rate_limited),
                 ("fade_wrenches", self.fade_wrenches),
-                ("fe_core_pinned", w.pinned)]
+                ("fe_solver_threads", w.solver_threads)]
 
     def _on_diagnostics_timer(self):
         self._update_operating_state()

@@ -158,7 +158,7 @@ SOLVER_KEYS = ("real_time_factor", "real_time_factor_total", "model_time_s", "so
                "kinetic_to_internal_energy", "kinetic_energy_j", "internal_energy_j",
                "deleted_elements", "last_error", "mode", "fe_updates", "fe_update_rate_hz",
                "fe_real_time_factor", "fe_real_time_factor_total", "poses_superseded",
-               "local_model_age_s", "fe_core_pinned")
+               "local_model_age_s", "fe_solver_threads")
 OUTPUT_KEYS = ("operating_state", "wrenches_published", "window_wrenches_published",
                "latency_poses", "latency_p50_s", "latency_p99_s", "latency_max_s", "state",
                "fault_reason", "clamp_active", "clamped_poses", "rate_limit_active",

@@ -11,8 +11,9 @@
   clock and takes the latency at the wrench's arrival;
 * CPU per core over each phase (psutil, else /proc/stat).
 
-Placement: the FE worker on the last core, the answering path (this thread, or the node's
-executor) on the others, numba on one thread (see :mod:`corneal_cut_sim.haptic.placement`).
+Placement: the FE worker on numba's threads, unpinned; the answering path (this thread, or
+the node's executor) at SCHED_FIFO where the OS grants it (see
+:mod:`corneal_cut_sim.haptic.placement`).
 """
 import math
 import os
@@ -111,14 +112,12 @@ def in_process(session, cfg, seconds, progress, time_scale=1.0):
     from corneal_cut_sim.haptic.teleop import make_teleop
     from corneal_cut_sim.node_checks import PoseGate, PoseSample
     d = {n: p.default for n, p in interface.PARAMETERS.items()}
-    split = placement.split()
     gate = PoseGate(max_speed_m_s=d["max_blade_speed_mm_s"] * 1e-3,
                     max_time_gap_s=d["max_time_gap_s"])
-    core = make_teleop(session, threading.Lock(), gate, d, cpus=split[0] if split else None,
-                       keep_history=True)
+    core = make_teleop(session, threading.Lock(), gate, d, keep_history=True)
     worker = core.worker
     session.reset()
-    pinned_main = placement.pin_this_thread(split[1]) if split else False
+    realtime = placement.realtime_priority(d["executor_priority"])  # as the node's executor
     tips, rot, quat = insertion_poses(cfg, seconds)
     n = len(tips)
     lat, out, version = np.zeros(n), np.zeros((n, 6)), np.full(n, -1)
@@ -145,8 +144,8 @@ def in_process(session, cfg, seconds, progress, time_scale=1.0):
             and not worker.faulted and time.monotonic() < t_end:
         time.sleep(0.01)
     worker.stop()
-    if split:
-        placement.pin_this_thread(split[0] | split[1])
+    if realtime:
+        placement.normal_priority()  # the replay that follows runs on this thread
     (_, _, _), (n_upd, model_s, wall_s) = worker.take_window()
     p50, p99, pmax = percentiles_ms(lat)
     rep = {"poses": n, "answered": core.answered, "seconds": wall, "time_scale": time_scale,
@@ -154,10 +153,7 @@ def in_process(session, cfg, seconds, progress, time_scale=1.0):
            "fe_updates": n_upd, "fe_update_rate_hz": n_upd / wall if wall > 0 else math.nan,
            "fe_real_time_factor": model_s / wall_s if wall_s > 0 else math.nan,
            "poses_superseded": worker.superseded, "cpu_percent_per_core": cpu_pct,
-           "fe_solver_threads": worker.solver_threads,
-           "fe_core": sorted(split[0]) if split else None,
-           "answer_cores": sorted(split[1]) if split else None,
-           "pinned": bool(worker.pinned and pinned_main)}
+           "fe_solver_threads": worker.solver_threads, "answer_realtime": realtime}
     return rep, {"latency_s": lat, "out": out, "version": version, "tips": tips, "rot": rot}
 
 
@@ -255,8 +251,8 @@ def format_report(r):
     lines = [
         f"teleop, 2 mm/s insertion at 1 kHz ({i['poses']} poses), whole-eye model; load "
         f"average {', '.join(f'{v:.2f}' for v in r['load_average'])}",
-        f"  placement: FE worker on core {i['fe_core']}, answering path on {i['answer_cores']}, "
-        f"numba {i['fe_solver_threads']} thread(s) for the FE (pinned: {i['pinned']})",
+        f"  placement: FE worker on {i['fe_solver_threads']} numba thread(s), unpinned; "
+        f"answering path at {'SCHED_FIFO' if i['answer_realtime'] else 'normal priority'}",
         f"  in process   answered {i['answered']} of {i['poses']}; latency p50 "
         f"{i['latency_p50_ms']:.3f} ms, p99 {i['latency_p99_ms']:.3f} ms, max "
         f"{i['latency_max_ms']:.3f} ms (goal p99 <= {g['inprocess_p99_ms']:g} ms)",

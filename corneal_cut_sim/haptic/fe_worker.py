@@ -19,27 +19,25 @@ import time
 import numpy as np
 
 from corneal_cut_sim.haptic.local_model import LocalModel
-from corneal_cut_sim.haptic.placement import pin_this_thread
 
 
 class FEWorker:
     """session: a CuttingSession; lock: held while the session is touched (shared with the
-    markers); estimator: a SecantStiffness; solver_threads: numba threads of this thread;
-    cpus: core set to pin the thread to (None: not pinned); after_update(model, wrench,
+    markers); estimator: a SecantStiffness; solver_threads: numba threads of this thread (0:
+    numba's default, see placement); after_update(model, wrench,
     stepped): called with the lock held after each update; on_fault(exc): after the session
     raised (the worker then idles until :meth:`reset`). keep_history: keep every stepped pose
     (t s, tip (3,), rotation (3, 3), first) in :attr:`history`."""
 
-    def __init__(self, session, lock, estimator, max_update_s, *, solver_threads=1, cpus=None,
+    def __init__(self, session, lock, estimator, max_update_s, *, solver_threads=0,
                  after_update=None, on_fault=None, keep_history=False):
         self.session, self.lock, self.estimator = session, lock, estimator
         self.max_update_s = float(max_update_s)
-        self.solver_threads, self.cpus = solver_threads, cpus
+        self.solver_threads = int(solver_threads)
         self.after_update, self.on_fault = after_update, on_fault
         self.history = [] if keep_history else None
         self.model = None                # the latest LocalModel (None: no pose stepped)
         self.faulted = False
-        self.pinned = False
         self._cv = threading.Condition()
         self._first = self._latest = None
         self._stop = False
@@ -93,10 +91,10 @@ class FEWorker:
 
     # -- the thread -----------------------------------------------------------------------
     def _run(self):
-        if self.cpus:
-            self.pinned = pin_this_thread(self.cpus)
         import numba
-        numba.set_num_threads(min(max(1, self.solver_threads), numba.config.NUMBA_NUM_THREADS))
+        most = numba.config.NUMBA_NUM_THREADS
+        self.solver_threads = min(self.solver_threads, most) if self.solver_threads > 0 else most
+        numba.set_num_threads(self.solver_threads)
         while True:
             with self._cv:
                 while self._first is None and self._latest is None and not self._stop:
