@@ -55,7 +55,7 @@
     max_stiffness_n_m: 2000.0               # teleop: bound on the local model's stiffness: the eigenvalues of dF/dx are clipped to [-this, 0] (N/m)
     fe_update_max_s: 0.005                  # teleop: model time one FE update covers at most; an FE slower than real time moves the blade to the newest pose in this time (the model is rate-independent) and stays about one update behind the hand (s)
     queue_capacity: 100                     # exact: poses waiting for the solver before new ones are rejected (queue_full)
-    solver_threads: 0                       # numba threads of the FE step; 0 = numba's default (exact), 1 (teleop)
+    solver_threads: 0                       # numba threads of the FE step; 0 = numba's default (one per core)
     marker_rate_hz: 20.0                    # rate of /cornea/markers; 0 = off (Hz)
     diagnostics_rate_hz: 1.0                # rate of /diagnostics (Hz)
     expected_pose_rate_hz: 0.0              # input rate status: the expected pose rate, WARN outside it by more than pose_rate_tolerance; 0 = any rate (Hz)

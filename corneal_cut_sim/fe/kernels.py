@@ -29,7 +29,9 @@ CK_GS_RATIO = 6
 # the frequency^2 (1/s^2) the stable step took from the global estimate on the last step (0:
 # the series bound), from which the next update falls (fe.global_step.global_estimate)
 CK_GS_LAM = 7
-N_CK = 8
+# nodes whose contact springs the stable step holds (stepper.hold_contact)
+CK_HELD = 8
+N_CK = 9
 
 
 @njit(cache=True)

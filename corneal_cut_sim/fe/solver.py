@@ -75,7 +75,8 @@ class ExplicitSolver:
             plane_p=m.plane_p.copy(), plane_n=m.plane_n.copy(), body_v=m.body_v.copy(),
             body_ref=m.body_ref.copy(), body_wrench=np.zeros((nb, 6)),
             body_impulse=np.zeros((nb, 6)),
-            gs_v=v0.copy(), gs_v0=v0, gs_k=np.zeros(nn), gs_w=np.zeros((nn, 3)), gs_x=np.zeros((nn, 3)),
+            gs_v=v0.copy(), gs_v0=v0, gs_k=np.zeros(nn), gs_w=np.zeros((nn, 3)),
+            gs_x=np.zeros((nn, 3)),
             gs_fe=np.zeros((ne, 8, 3)), gs_frames=np.zeros((ne, m.dndx.shape[1], 9)),
             gs_elem=np.zeros((6, ne)),
             en=np.zeros(K.N_EN), clock=np.zeros(K.N_CK))

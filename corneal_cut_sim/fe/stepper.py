@@ -15,9 +15,9 @@ import numpy as np
 from numba import njit, prange
 
 from corneal_cut_sim.fe.global_step import global_estimate
-from corneal_cut_sim.fe.kernels import (CK_ALPHA, CK_DT, CK_DTCRIT, CK_GS_LAM, CK_STEPS,
-                                        CK_T, DT_ABOVE_STABLE, EN_DAMP, EN_EXT, EN_HG, EN_KIN,
-                                        INVERTED, MAX_STEPS, NONFINITE, OK,
+from corneal_cut_sim.fe.kernels import (CK_ALPHA, CK_DT, CK_DTCRIT, CK_GS_LAM, CK_HELD,
+                                        CK_STEPS, CK_T, DT_ABOVE_STABLE, EN_DAMP, EN_EXT,
+                                        EN_HG, EN_KIN, INVERTED, MAX_STEPS, NONFINITE, OK,
                                         add_embedded_contact_chunked, add_follower_pressure,
                                         add_rigid_contact, check_breach, delete_failed,
                                         element_forces, interp)
@@ -40,6 +40,8 @@ NODAL_PARALLEL_MIN = 8192
 _N_SUMS = 5
 #: fall per step of a node's contact stiffness held by hold_contact once its springs leave (-)
 CONTACT_RELEASE = 0.01
+#: a held spring is let go once its frequency^2 is below this fraction of the elements' bound
+RELEASED = 1e-4
 
 
 @njit(cache=True, inline="always")
@@ -248,9 +250,11 @@ def contact(m, d, t):
     """Contact at time t (s): contact nodes and cut points against the rigid bodies
     (penalty, friction), the cutting of the points and the puncture check on the posterior
     layer's load. Adds to f_ext, sets body_wrench and d.node_k_contact (the springs' active
-    stiffness on each node, N/m, from which the stable step follows: hold_contact)."""
-    d.node_k_contact[:] = 0.0
-    add_rigid_contact(
+    stiffness on each node, N/m, from which the stable step follows: hold_contact; it is
+    zero already where no spring is held). Returns True if a spring acts."""
+    if d.clock[CK_HELD] > 0.0:
+        d.node_k_contact[:] = 0.0
+    dt_c = add_rigid_contact(
         # Model
         m.contact_nodes, m.body_ptr, m.plane_cuts, m.contact_stiffness, m.friction,
         m.friction_v_eps,
@@ -259,7 +263,7 @@ def contact(m, d, t):
         # Data out
         d.f_ext, d.body_wrench, d.node_k_contact)
     if d.cpt_elem.shape[0] > 0:
-        _, layer_load = add_embedded_contact_chunked(
+        dt_cut, layer_load = add_embedded_contact_chunked(
             # Model
             m.conn, m.cut_law, m.cut_k, m.body_ptr, m.plane_cuts, m.friction, m.friction_v_eps,
             # Data in
@@ -270,25 +274,38 @@ def contact(m, d, t):
             d.dmg, d.cpt_cut, d.cpt_gmax, d.elem_ncut, d.node_k_contact, d.cpt_hit, d.f_ext,
             d.body_wrench, d.en)
         check_breach(layer_load, m.breach_force, d.clock)  # the points see it from the next step
+        dt_c = min(dt_c, dt_cut)
+    return dt_c < np.inf
 
 
 @njit(cache=True)
-def hold_contact(d):
+def hold_contact(d, hit, lam_e):
     """The contact springs' stiffness on each node, held: d.contact_k_hold (nn,) N/m <-
     max(d.node_k_contact, (1 - CONTACT_RELEASE) d.contact_k_hold). A node that bounces off
     comes back within a few steps, and a free step several times its spring's critical one
     (the elements' global step, without contact) pumps energy into it: a pressed block chattered
-    off its plane that way. Returns (lam_c, lam_new) 1/s^2: the springs' bound max_a k_a / m_a
-    and that of their stiffening since the global estimate's last update, max_a (k_a -
-    d.gs_k[a])_+ / m_a."""
+    off its plane that way. A held spring whose frequency^2 has fallen below RELEASED times
+    the elements' bound lam_e (1/s^2) is let go; the nodes still held are counted in the clock
+    (CK_HELD), and with none and no spring acting (hit False) nothing is visited. Returns
+    (lam_c, lam_new) 1/s^2: the springs' bound max_a k_a / m_a and that of their stiffening
+    since the global estimate's last update, max_a (k_a - d.gs_k[a])_+ / m_a."""
     lam_c = lam_new = 0.0
+    if not hit and d.clock[CK_HELD] == 0.0:
+        return lam_c, lam_new
+    held = 0
     for n in range(d.mass.shape[0]):
-        k = max(d.node_k_contact[n], (1.0 - CONTACT_RELEASE) * d.contact_k_hold[n])
-        d.contact_k_hold[n] = k
+        k_now = d.node_k_contact[n]
+        k = max(k_now, (1.0 - CONTACT_RELEASE) * d.contact_k_hold[n])
         mn = d.mass[n]
-        if k > 0.0 and mn > 0.0:
-            lam_c = max(lam_c, k / mn)
-            lam_new = max(lam_new, (k - d.gs_k[n]) / mn)
+        if k_now > 0.0 or k > RELEASED * lam_e * mn:
+            held += 1
+            if mn > 0.0:
+                lam_c = max(lam_c, k / mn)
+                lam_new = max(lam_new, (k - d.gs_k[n]) / mn)
+        else:
+            k = 0.0
+        d.contact_k_hold[n] = k
+    d.clock[CK_HELD] = held
     return lam_c, lam_new
 
 
@@ -400,8 +417,8 @@ def advance(m, d, c):
         lam_inc = num / den if den > 0.0 else 0.0
         lam_hat = global_estimate(m, d, c.global_every, dt_elem, stiffening, n_deleted,
                                   lam_inc)
-        contact(m, d, t)
-        lam_c, lam_new = hold_contact(d)
+        hit = contact(m, d, t)
+        lam_c, lam_new = hold_contact(d, hit, 4.0 / (dt_elem * dt_elem))
         dt_crit, dt = stable_step(d, c, dt_elem, lam_hat, lam_c, lam_new, t)
         if c.dt_fixed > dt_crit:
             return DT_ABOVE_STABLE, steps
