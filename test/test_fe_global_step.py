@@ -38,9 +38,10 @@ def _internal(s, x):
     return f
 
 
-def _true_critical_step(s):
-    """2 / sqrt(lambda_max) (s) of M^-1 K at the current state, K by central differences
-    over the free dofs, from a dense symmetric eigen-solve."""
+def _true_critical_step(s, k_z=None):
+    """2 / sqrt(lambda_max) (s) of M^-1 (K + K_c) at the current state, K by central
+    differences over the free dofs, K_c the springs k_z (nn,) N/m along z at each node (none if
+    None), from a dense symmetric eigen-solve."""
     x0 = s.x.copy()
     free = np.ones(x0.size, bool)
     free[s.model.bc_dofs] = False
@@ -53,8 +54,13 @@ def _true_critical_step(s):
         xp.ravel()[dof] += h
         xm.ravel()[dof] -= h
         k[:, j] = (_internal(s, xp) - _internal(s, xm)).ravel()[idx] / (2 * h)
+    k = 0.5 * (k + k.T)
+    if k_z is not None:
+        kc = np.zeros(x0.shape)
+        kc[:, 2] = k_z
+        k += np.diag(kc.ravel()[idx])
     m = np.repeat(s.mass, 3)[idx]
-    lam = np.linalg.eigvalsh(0.5 * (k + k.T) / np.sqrt(np.outer(m, m)))[-1]
+    lam = np.linalg.eigvalsh(k / np.sqrt(np.outer(m, m)))[-1]
     return 2.0 / np.sqrt(lam)
 
 
@@ -146,29 +152,6 @@ def _pressed_plate(k_scale):
     return build_model(mesh, CorneaMaterial(), loads, mass_scale_factor=1e4), k_scale * k0
 
 
-def _true_critical_step_in_contact(s, k):
-    """As _true_critical_step, with the wall's springs: k along z at the nodes it pushed on
-    the last step (the state's node_k_contact)."""
-    x0 = s.x.copy()
-    free = np.ones(x0.size, bool)
-    free[s.model.bc_dofs] = False
-    free &= np.repeat(s.mass > 0, 3)
-    idx = np.flatnonzero(free)
-    h = 1e-10
-    kk = np.zeros((idx.size, idx.size))
-    for j, dof in enumerate(idx):
-        xp, xm = x0.copy(), x0.copy()
-        xp.ravel()[dof] += h
-        xm.ravel()[dof] -= h
-        kk[:, j] = (_internal(s, xp) - _internal(s, xm)).ravel()[idx] / (2 * h)
-    kc = np.zeros(x0.shape)
-    kc[:, 2] = np.where(s.node_k_contact > 0, k, 0.0)
-    m = np.repeat(s.mass, 3)[idx]
-    lam = np.linalg.eigvalsh((0.5 * (kk + kk.T) + np.diag(kc.ravel()[idx]))
-                             / np.sqrt(np.outer(m, m)))[-1]
-    return 2.0 / np.sqrt(lam)
-
-
 @pytest.mark.parametrize("k_scale", [1.0, 4.0])
 def test_estimate_counts_the_contact_springs(k_scale):
     """The pulled plate with a wall pressing a patch of its top face, springs as stiff as the
@@ -186,7 +169,7 @@ def test_estimate_counts_the_contact_springs(k_scale):
         s.step(1)
         assert s.node_k_contact.max() == pytest.approx(k, rel=1e-12)  # one spring a node
         used = s.clock[K.CK_DTCRIT]
-        true = _true_critical_step_in_contact(s, k)
+        true = _true_critical_step(s, np.where(s.node_k_contact > 0, k, 0.0))  # wall springs
         ratios.append(true / _true_critical_step(s))
         assert used <= true * 1.001, (t, used, true)
     assert min(ratios) < 0.9, ratios
