@@ -8,7 +8,10 @@ the FE takes every cycle the answers leave. ``bench --haptic`` on the idle 2-cor
 (AMD EPYC), interleaved: the FE at 0.85-0.90x real time this way, 0.69-0.76x with the FE
 worker pinned to its own core on one numba thread (the answering path pinned to the other),
 in-process p99 0.17-0.37 ms against 0.19-0.22 ms, over DDS p50 0.67-0.68 ms and p99 2.2-3.7 ms
-against p50 0.64-1.3 ms and p99 3.7-8.7 ms. Where the OS refuses SCHED_FIFO (it needs
+against p50 0.64-1.3 ms and p99 3.7-8.7 ms. With the host's neighbours busy the FE's two
+threads compete with the DDS threads (normal priority): over DDS p50 1.27-7.3 ms against
+0.75-3.1 ms, the FE 0.50-0.77x against 0.59-0.65x; ``solver_threads: 1`` suits such a host.
+Where the OS refuses SCHED_FIFO (it needs
 CAP_SYS_NICE or an rtprio limit) the thread runs at normal priority; measured earlier on the
 2-core machine shared at load 3, without it the executor fell behind (p50 70-200 ms), with it
 p50 4-8 ms and no backlog.
