@@ -381,7 +381,7 @@ class CuttingCore:
         rt = prio > 0 and placement.realtime_priority(prio)
         how = f"SCHED_FIFO priority {prio}" if rt else "normal scheduling"
         self.get_logger().info(f"executor thread: {how}; FE worker on "
-                               f"{self.teleop.worker.solver_threads or 'numba default'} thread(s)")
+                               f"{self.teleop.worker.solver_threads} thread(s)")
 
     def _after_update(self, model, wrench_tip, acc):
         """Worker thread, model lock held: the state figures after an FE update."""
@@ -695,9 +695,8 @@ class CuttingCore:
 
     # -- worker thread ------------------------------------------------------------------
     def _run(self):
-        if self.p["solver_threads"] > 0:
-            import numba
-            numba.set_num_threads(min(self.p["solver_threads"], numba.config.NUMBA_NUM_THREADS))
+        import numba
+        numba.set_num_threads(placement.fe_threads(self.p["solver_threads"]))
         while True:
             with self._cv:
                 while not self._queue and not self._stop:

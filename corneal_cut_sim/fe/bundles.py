@@ -24,6 +24,7 @@ class ModelArrays(NamedTuple):
     gamma: np.ndarray        # (ne, 4, 8) hourglass vectors
     hg_scale: np.ndarray     # (ne,) m hourglass stiffness over the tangent shear modulus
     char_len: np.ndarray     # (ne,) m stable-step length
+    char_len_min: float      # m the shortest of them
     rho_e: np.ndarray        # (ne,) kg/m^3 density used (mass scaling included)
     elem_mass: np.ndarray    # (ne, 8) kg lumped mass per element node
     volume: np.ndarray       # (ne,) m^3

@@ -73,12 +73,15 @@ def initial_iterate(nn):
 
 
 @njit(cache=True, inline="always")
-def _node_force(rows, node_ptr, node_slot, n, i):
-    """Component i of node n's assembled force (N) from the element-force rows (8 ne, 3)."""
-    s = 0.0
+def _node_force(rows, node_ptr, node_slot, n):
+    """Node n's assembled force (3 components, N) from the element-force rows (8 ne, 3)."""
+    s0 = s1 = s2 = 0.0
     for k in range(node_ptr[n], node_ptr[n + 1]):
-        s += rows[node_slot[k], i]
-    return s
+        q = node_slot[k]
+        s0 += rows[q, 0]
+        s1 += rows[q, 1]
+        s2 += rows[q, 2]
+    return s0, s1, s2
 
 
 @njit(cache=True)
@@ -109,23 +112,19 @@ def power_iteration(m, d, stiffening):
     then started again)."""
     v, w = d.gs_v, d.gs_w
     nn = v.shape[0]
-    lmin = np.inf
-    for e in range(m.char_len.shape[0]):
-        lmin = min(lmin, m.char_len[e])
     vmax = 0.0
     for n in range(nn):
         for i in range(3):
             vmax = max(vmax, abs(v[n, i]))
     if vmax == 0.0 or not math.isfinite(vmax):
         return 0.0
-    h = PERTURB_REL * lmin / vmax
+    h = PERTURB_REL * m.char_len_min / vmax
     rows = d.gs_fe.reshape((d.gs_fe.shape[0] * 8, 3))
     base = m.prony_g.shape[0] > 0
     if base:  # f_int(x) without the overstress, into w
         _probe_forces(m, d, d.x)
         for n in range(nn):
-            for i in range(3):
-                w[n, i] = _node_force(rows, m.node_ptr, m.node_slot, n, i)
+            w[n, 0], w[n, 1], w[n, 2] = _node_force(rows, m.node_ptr, m.node_slot, n)
     else:
         w[...] = d.f_int
     xp = d.gs_x
@@ -137,9 +136,9 @@ def power_iteration(m, d, stiffening):
     for n in range(nn):
         mn = d.mass[n]
         kn = d.gs_k[n] / mn if mn > 0.0 else 0.0
+        f = _node_force(rows, m.node_ptr, m.node_slot, n)
         for i in range(3):
-            f = _node_force(rows, m.node_ptr, m.node_slot, n, i)
-            w[n, i] = (f - w[n, i]) / (h * mn) if mn > 0.0 else 0.0
+            w[n, i] = (f[i] - w[n, i]) / (h * mn) if mn > 0.0 else 0.0
         for j in range(m.bc_ptr[n], m.bc_ptr[n + 1]):
             w[n, m.bc_dofs[j] - 3 * n] = 0.0
             v[n, m.bc_dofs[j] - 3 * n] = 0.0
@@ -198,10 +197,11 @@ def seed_deleted(m, d):
 
 
 @njit(cache=True)
-def global_estimate(m, d, every, dt_elem, stiffening, n_deleted, lam_inc):
+def global_estimate(m, d, every, lam_e, stiffening, n_deleted, lam_inc):
     """The guarded global estimate lam_hat (1/s^2) of the highest frequency^2 of M^-1 (K + D)
-    (module docstring), 0 when every <= 0 (the stepper then takes the series bound). dt_elem
-    (s): the element bound's step; rho = lam_hat / lam_e is updated by a power iteration when
+    (module docstring), 0 when every <= 0 (the stepper then takes the series bound). lam_e
+    (1/s^2): the element bound (2 / dt_e)^2, 0 without live elements; rho = lam_hat / lam_e
+    is updated by a power iteration when
     the step count is a multiple of every (D then taken from the held springs,
     d.contact_k_hold, into d.gs_k), and by BURST of them, with the iterate seeded at the
     deleted elements, on a step that deleted n_deleted > 0 elements. stiffening: the Prony
@@ -209,9 +209,8 @@ def global_estimate(m, d, every, dt_elem, stiffening, n_deleted, lam_inc):
     (dx . (f_int - the last f_int)) / (dx . M dx), another lower bound of lam_max, and the one
     the motion excites: when (1 + MARGIN) lam_inc exceeds the estimate, rho is raised to it at
     once and the iterate restarts from that increment."""
-    if every <= 0 or not (dt_elem < np.inf):
+    if every <= 0 or not (lam_e > 0.0):
         return 0.0
-    lam_e = 4.0 / (dt_elem * dt_elem)
     rho = d.clock[CK_GS_RATIO]
     burst = n_deleted > 0 and rho > 0.0
     if burst or int(d.clock[CK_STEPS]) % every == 0:

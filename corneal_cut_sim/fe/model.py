@@ -244,7 +244,8 @@ def build_model(mesh, material, loads=None, rule="reduced", hourglass=0.05,
     bc_ptr = np.searchsorted(bc_dofs[keep] // 3, np.arange(nn + 1)).astype(np.int64)
     arrays = ModelArrays(
         X=nodes.copy(), conn=elems, dndx=dndx, wdet=wdet, g_mean=g_mean1, gamma=np.ascontiguousarray(gamma),
-        hg_scale=hg_scale, char_len=char_len, rho_e=rho_e, elem_mass=elem_mass, volume=volume,
+        hg_scale=hg_scale, char_len=char_len,
+        char_len_min=float(char_len.min()) if char_len.size else math.inf, rho_e=rho_e, elem_mass=elem_mass, volume=volume,
         centroid=np.ascontiguousarray(coords.mean(axis=1)), node_ptr=node_ptr,
         node_slot=node_slot,
         params=material.params(), eps_f=_softening_strain(material, volume),

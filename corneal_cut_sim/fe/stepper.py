@@ -310,10 +310,10 @@ def hold_contact(d, hit, lam_e):
 
 
 @njit(cache=True)
-def stable_step(d, c, dt_elem, lam_hat, lam_c, lam_new, t):
+def stable_step(d, c, dt_elem, lam_e, lam_hat, lam_c, lam_new, t):
     """Stable step from time t (s). The highest frequency^2 lam is the series bound of the
-    elements (dt_elem s, their bound) and the held contact springs (lam_c, see hold_contact),
-    lam_e + lam_c, or, with the global estimate lam_hat > 0 (1/s^2, fe.global_step), lam_hat
+    elements (dt_elem s, their bound; lam_e = (2 / dt_elem)^2) and the held contact springs
+    (lam_c, see hold_contact), lam_e + lam_c, or, with the global estimate lam_hat > 0 (1/s^2, fe.global_step), lam_hat
     plus the springs' stiffening since its update lam_new, never above the series bound; it is
     kept in the clock (CK_GS_LAM). dt_crit = 2 / sqrt(lam). The step taken is dt_fixed, cut to
     land on t_end, or dt_want = min(dt_max, safety dt_crit) balanced over what is left to
@@ -322,7 +322,7 @@ def stable_step(d, c, dt_elem, lam_hat, lam_c, lam_new, t):
     call) grew a mode at 0.86 of its critical step, with a step below the critical step
     throughout. Returns (dt_crit, dt) s."""
     if lam_hat > 0.0:
-        lam = min(4.0 / (dt_elem * dt_elem) + lam_c, lam_hat + lam_new)
+        lam = min(lam_e + lam_c, lam_hat + lam_new)
         d.clock[CK_GS_LAM] = lam
         dt_crit = 2.0 / math.sqrt(lam)
     elif lam_c > 0.0:
@@ -415,11 +415,11 @@ def advance(m, d, c):
         num, den, w_ext_old = assemble(m, d, min(t, c.hold_time), sums)
         # before the contact, which damages the cut elements after their forces were taken
         lam_inc = num / den if den > 0.0 else 0.0
-        lam_hat = global_estimate(m, d, c.global_every, dt_elem, stiffening, n_deleted,
-                                  lam_inc)
+        lam_e = 4.0 / (dt_elem * dt_elem)  # the element bound's frequency^2 (0: no element)
+        lam_hat = global_estimate(m, d, c.global_every, lam_e, stiffening, n_deleted, lam_inc)
         hit = contact(m, d, t)
-        lam_c, lam_new = hold_contact(d, hit, 4.0 / (dt_elem * dt_elem))
-        dt_crit, dt = stable_step(d, c, dt_elem, lam_hat, lam_c, lam_new, t)
+        lam_c, lam_new = hold_contact(d, hit, lam_e)
+        dt_crit, dt = stable_step(d, c, dt_elem, lam_e, lam_hat, lam_c, lam_new, t)
         if c.dt_fixed > dt_crit:
             return DT_ABOVE_STABLE, steps
         ke = motion(m, d, c, t, dt, dt_prev, num, den, w_ext_old, e_hg, sums)

@@ -68,11 +68,9 @@ def insertion_poses(cfg, seconds, rate_hz=RATE_HZ, speed_m_s=SPEED_M_S):
     """(tips (n, 3) m, rotation (3, 3), quaternion (4,)): the default entry's straight insertion
     at speed_m_s, starting approach_m outside the tissue, sampled at rate_hz for seconds."""
     from scipy.spatial.transform import Rotation
-    from corneal_cut_sim.scenario.insertion import insertion_start_pose
-    tip0, axis, rot = insertion_start_pose(cfg)
-    n = int(round(seconds * rate_hz)) + 1
-    s = speed_m_s * np.arange(n) / rate_hz
-    return tip0 + s[:, None] * axis, rot, Rotation.from_matrix(rot).as_quat()
+    from corneal_cut_sim.scenario.insertion import straight_poses
+    tips, rot = straight_poses(cfg, seconds, rate_hz, speed_m_s)
+    return tips, rot, Rotation.from_matrix(rot).as_quat()
 
 
 def pace(target):

@@ -19,12 +19,14 @@ import time
 import numpy as np
 
 from corneal_cut_sim.haptic.local_model import LocalModel
+from corneal_cut_sim.haptic.placement import fe_threads
 
 
 class FEWorker:
     """session: a CuttingSession; lock: held while the session is touched (shared with the
     markers); estimator: a SecantStiffness; solver_threads: numba threads of this thread (0:
-    numba's default, see placement); after_update(model, wrench,
+    numba's default, see placement.fe_threads; resolved in :attr:`solver_threads`);
+    after_update(model, wrench,
     stepped): called with the lock held after each update; on_fault(exc): after the session
     raised (the worker then idles until :meth:`reset`). keep_history: keep every stepped pose
     (t s, tip (3,), rotation (3, 3), first) in :attr:`history`."""
@@ -33,7 +35,7 @@ class FEWorker:
                  after_update=None, on_fault=None, keep_history=False):
         self.session, self.lock, self.estimator = session, lock, estimator
         self.max_update_s = float(max_update_s)
-        self.solver_threads = int(solver_threads)
+        self.solver_threads = fe_threads(solver_threads)
         self.after_update, self.on_fault = after_update, on_fault
         self.history = [] if keep_history else None
         self.model = None                # the latest LocalModel (None: no pose stepped)
@@ -92,8 +94,6 @@ class FEWorker:
     # -- the thread -----------------------------------------------------------------------
     def _run(self):
         import numba
-        most = numba.config.NUMBA_NUM_THREADS
-        self.solver_threads = min(self.solver_threads, most) if self.solver_threads > 0 else most
         numba.set_num_threads(self.solver_threads)
         while True:
             with self._cv:

@@ -19,6 +19,14 @@ p50 4-8 ms and no backlog.
 import os
 
 
+def fe_threads(requested):
+    """numba threads (>= 1) for an FE thread that asks for requested (the node's
+    ``solver_threads``; 0: numba's default, one per core), at most numba's."""
+    import numba
+    most = numba.config.NUMBA_NUM_THREADS
+    return min(int(requested), most) if requested > 0 else most
+
+
 def realtime_priority(priority):
     """Give the calling thread SCHED_FIFO at priority (1-99); True if the OS granted it (it
     needs CAP_SYS_NICE or an rtprio limit). Threads it starts later inherit it."""

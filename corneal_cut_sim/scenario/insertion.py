@@ -107,18 +107,28 @@ def insertion_start_pose(cfg):
     return entry - cfg.approach_m * axis, axis, rotation
 
 
+def straight_poses(cfg, seconds, rate_hz, speed_m_s=None):
+    """(tips (n, 3) m, rotation (3, 3)): cfg's straight insertion from its start pose
+    (insertion_start_pose) at speed_m_s (m/s; None: cfg's), sampled at rate_hz (Hz) from 0 to
+    seconds (s), n = round(seconds rate_hz) + 1."""
+    tip0, axis, rotation = insertion_start_pose(cfg)
+    v = cfg.velocity_m_s if speed_m_s is None else speed_m_s
+    s = v * np.arange(int(round(seconds * rate_hz)) + 1) / rate_hz
+    return tip0 + s[:, None] * axis, rotation
+
+
 def warm_up(session, cfg, beyond_s=0.05):
     """Step session through the start of cfg's insertion, from its start pose to beyond_s (s)
     after the blade reaches the tissue (the cut points are seeded on the way), at the
     sample rate, then reset it: on a cold cache the JIT compiles what a cut calls here (about
     a second), not at the first cut of a live run. Returns the wall time (s)."""
     t0 = time.perf_counter()
-    tip0, axis, rotation = insertion_start_pose(cfg)
-    dt = 1.0 / cfg.sample_rate_hz
-    n = int(math.ceil((cfg.approach_m / cfg.velocity_m_s + beyond_s) / dt))
-    session.place_blade(tip0, rotation)
+    rate = cfg.sample_rate_hz
+    n = int(math.ceil((cfg.approach_m / cfg.velocity_m_s + beyond_s) * rate))
+    tips, rotation = straight_poses(cfg, n / rate, rate)
+    session.place_blade(tips[0], rotation)
     for k in range(1, n + 1):
-        session.advance_to_pose(k * dt, tip0 + cfg.velocity_m_s * k * dt * axis, rotation)
+        session.advance_to_pose(k / rate, tips[k], rotation)
     session.reset()
     return time.perf_counter() - t0
 
