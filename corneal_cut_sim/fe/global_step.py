@@ -197,6 +197,16 @@ def seed_deleted(m, d):
 
 
 @njit(cache=True)
+def updates_now(d, every, n_deleted):
+    """Whether :func:`global_estimate` takes power iterations on this step (it probes the
+    elements' forces at the current state): every ``every`` steps (every > 0), and on a step
+    that deleted n_deleted > 0 elements once the estimate has started."""
+    if every <= 0:
+        return False
+    return (n_deleted > 0 and d.clock[CK_GS_RATIO] > 0.0) or int(d.clock[CK_STEPS]) % every == 0
+
+
+@njit(cache=True)
 def global_estimate(m, d, every, lam_e, stiffening, n_deleted, lam_inc):
     """The guarded global estimate lam_hat (1/s^2) of the highest frequency^2 of M^-1 (K + D)
     (module docstring), 0 when every <= 0 (the stepper then takes the series bound). lam_e
@@ -213,7 +223,7 @@ def global_estimate(m, d, every, lam_e, stiffening, n_deleted, lam_inc):
         return 0.0
     rho = d.clock[CK_GS_RATIO]
     burst = n_deleted > 0 and rho > 0.0
-    if burst or int(d.clock[CK_STEPS]) % every == 0:
+    if updates_now(d, every, n_deleted):
         lam_c = 0.0  # the springs' bound at the update
         for n in range(d.mass.shape[0]):
             k = d.contact_k_hold[n]

@@ -64,7 +64,7 @@ class ExplicitSolver:
             e_int=np.zeros(ne), e_strain=np.zeros(ne), sig_vm=np.zeros(ne),
             dt_e=np.full(ne, np.inf), dmg=np.zeros(ne), eps0=np.full(ne, -1.0),
             **state_arrays(m.prony_g, ne),
-            f_int=np.zeros((nn, 3)), f_ext=np.zeros((nn, 3)),
+            f_int=np.zeros((nn, 3)), f_ext=np.zeros((nn, 3)), f_contact=np.zeros((nn, 3)),
             react=np.zeros(m.bc_dofs.size),
             cpt_elem=np.zeros(0, np.int64), cpt_run=np.zeros(1, np.int64), cpt_n=np.zeros((0, 8)),
             cpt_gated=np.zeros(0, np.uint8), cpt_chunk=np.zeros(1, np.int64),

@@ -4,7 +4,9 @@
 Controls) and runs the phases of a step, each a small function of them, in order:
 forces (element kernel, f_int^n) -> failure (deletion, Eq. 4) -> assembly of f_int and the
 external loads (nodal loads, follower pressure) -> contact (rigid bodies with friction, cut
-points and their cutting) -> stable step (dt^{n+1/2} from the current tangent stiffness) ->
+points and their cutting; on a model with serial nodal passes it runs beside the assembly, one
+on each of two threads, except on a step where the global estimate probes the elements) ->
+stable step (dt^{n+1/2} from the current tangent stiffness) ->
 motion (velocity with mass-proportional damping alpha, fixed or adaptive dynamic relaxation by
 Underwood's Rayleigh quotient; prescribed dofs and reactions; energies and
 x^{n+1} = x^n + dt v^{n+1/2}).
@@ -14,7 +16,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from corneal_cut_sim.fe.global_step import global_estimate
+from corneal_cut_sim.fe.global_step import global_estimate, updates_now
 from corneal_cut_sim.fe.kernels import (CK_ALPHA, CK_DT, CK_DTCRIT, CK_GS_LAM, CK_HELD,
                                         CK_STEPS, CK_T, DT_ABOVE_STABLE, EN_DAMP, EN_EXT,
                                         EN_HG, EN_KIN, INVERTED, MAX_STEPS, NONFINITE, OK,
@@ -29,7 +31,7 @@ from corneal_cut_sim.fe.viscoelastic import stiffening_bound, viscoelastic_force
 #: boundary conditions, energies and motion). Models of at least NODAL_PARALLEL_MIN nodes run
 #: them in parallel over fixed blocks of NODE_BLOCK nodes, each block's sums kept apart and
 #: added in block order: the same bits on any number of threads. Smaller ones run them serially,
-#: the element kernel the step's one parallel region. On the idle 2-core machine (AMD EPYC),
+#: the assembly beside the contact (assemble_beside_contact). On the idle 2-core machine (AMD EPYC),
 #: 10k elements (11,638 nodes) on 2 threads: 8.9 M element-steps/s with serial passes, 10.3
 #: with blocked ones (0.33 -> 0.36x the bare kernel); 2k elements (2,548 nodes): 8.3 serial,
 #: 7.3 blocked.
@@ -74,9 +76,10 @@ def _gather_node(n, fe_rows, node_ptr, node_slot, mass, dx_prev, f_int, f_nodal,
 
 
 @njit(cache=True, inline="always")
-def _move_node(n, X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_int, dt, dt_avg, alpha,
-               c1, c2, x, v, v_old, dx_prev, react, pv, pbc, w, ke, wbc):
-    """Node n over the step dt (s; dt_avg the mean of this one and the last):
+def _move_node(n, X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_contact, hit, f_int, dt,
+               dt_avg, alpha, c1, c2, x, v, v_old, dx_prev, react, pv, pbc, w, ke, wbc):
+    """Node n over the step dt (s; dt_avg the mean of this one and the last): with hit (a
+    contact spring acts this step), f_ext[n] += f_contact[n] and f_contact[n] <- 0 first;
     v <- ((1 - alpha dt/2) v + dt a) / (1 + alpha dt/2) (c1, c2 the two factors; a node with
     zero mass stays at rest), v^{n-1/2} kept in v_old; its prescribed dofs (bc_dofs
     bc_ptr[n]..bc_ptr[n+1]-1, at bc_vals times the amplitude amp) get the velocity that lands
@@ -86,6 +89,10 @@ def _move_node(n, X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_int, dt, dt_a
     dx_prev (J, the loads now over the last increment), ke the kinetic energy (J) at step n
     from v^n = (v^{n-1/2} + v^{n+1/2}) / 2, wbc the reactions' work (J) over the last
     increment (trapezoidal); returns them."""
+    if hit:
+        for i in range(3):
+            f_ext[n, i] += f_contact[n, i]
+            f_contact[n, i] = 0.0
     m = mass[n]
     w += f_ext[n, 0] * dx_prev[n, 0] + f_ext[n, 1] * dx_prev[n, 1] + f_ext[n, 2] * dx_prev[n, 2]
     if m > 0.0:
@@ -159,28 +166,28 @@ def _gather_blocks(fe, node_ptr, node_slot, mass, dx_prev, f_int, f_nodal, lam, 
 
 
 @njit(cache=True)
-def _move_serial(X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_int, dt, dt_avg, alpha, c1,
-                 c2, x, v, v_old, dx_prev, react):
+def _move_serial(X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_contact, hit, f_int, dt,
+                 dt_avg, alpha, c1, c2, x, v, v_old, dx_prev, react):
     """_move_node over all nodes in order. Returns (pv, pbc, w, ke, wbc)."""
     pv = pbc = w = ke = wbc = 0.0
     for n in range(mass.shape[0]):
-        pv, pbc, w, ke, wbc = _move_node(n, X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_int,
-                                         dt, dt_avg, alpha, c1, c2, x, v, v_old, dx_prev, react,
-                                         pv, pbc, w, ke, wbc)
+        pv, pbc, w, ke, wbc = _move_node(n, X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext,
+                                         f_contact, hit, f_int, dt, dt_avg, alpha, c1, c2, x, v,
+                                         v_old, dx_prev, react, pv, pbc, w, ke, wbc)
     return pv, pbc, w, ke, wbc
 
 
 @njit(cache=True, parallel=True)
-def _move_blocks(X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_int, dt, dt_avg, alpha, c1,
-                 c2, x, v, v_old, dx_prev, react, sums):
+def _move_blocks(X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_contact, hit, f_int, dt,
+                 dt_avg, alpha, c1, c2, x, v, v_old, dx_prev, react, sums):
     """_move_node over blocks of NODE_BLOCK nodes in parallel (see _gather_blocks)."""
     nn = mass.shape[0]
     for b in prange(sums.shape[0]):
         pv = pbc = w = ke = wbc = 0.0
         for n in range(b * NODE_BLOCK, min(nn, (b + 1) * NODE_BLOCK)):
             pv, pbc, w, ke, wbc = _move_node(n, X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext,
-                                             f_int, dt, dt_avg, alpha, c1, c2, x, v, v_old,
-                                             dx_prev, react, pv, pbc, w, ke, wbc)
+                                             f_contact, hit, f_int, dt, dt_avg, alpha, c1, c2,
+                                             x, v, v_old, dx_prev, react, pv, pbc, w, ke, wbc)
         sums[b, 0], sums[b, 1], sums[b, 2], sums[b, 3], sums[b, 4] = pv, pbc, w, ke, wbc
     pv = pbc = w = ke = wbc = 0.0
     for b in range(sums.shape[0]):
@@ -249,7 +256,8 @@ def assemble(m, d, t_load, sums):
 def contact(m, d, t):
     """Contact at time t (s): contact nodes and cut points against the rigid bodies
     (penalty, friction), the cutting of the points and the puncture check on the posterior
-    layer's load. Adds to f_ext, sets body_wrench and d.node_k_contact (the springs' active
+    layer's load. Adds to d.f_contact (zero before; the motion adds it to f_ext), sets
+    body_wrench and d.node_k_contact (the springs' active
     stiffness on each node, N/m, from which the stable step follows: hold_contact; it is
     zero already where no spring is held). Returns True if a spring acts."""
     if d.clock[CK_HELD] > 0.0:
@@ -261,7 +269,7 @@ def contact(m, d, t):
         # Data in
         d.x, d.v, d.mass, t, d.plane_p, d.plane_n, d.body_v, d.body_ref,
         # Data out
-        d.f_ext, d.body_wrench, d.node_k_contact)
+        d.f_contact, d.body_wrench, d.node_k_contact)
     if d.cpt_elem.shape[0] > 0:
         dt_cut, layer_load = add_embedded_contact_chunked(
             # Model
@@ -271,11 +279,25 @@ def contact(m, d, t):
             d.cpt_chunk, d.cpt_nlo, d.cpt_nhi, True,
             d.x, d.v, d.mass, t, d.alive, d.plane_p, d.plane_n, d.body_v, d.body_ref, d.clock,
             # Data out
-            d.dmg, d.cpt_cut, d.cpt_gmax, d.elem_ncut, d.node_k_contact, d.cpt_hit, d.f_ext,
+            d.dmg, d.cpt_cut, d.cpt_gmax, d.elem_ncut, d.node_k_contact, d.cpt_hit, d.f_contact,
             d.body_wrench, d.en)
         check_breach(layer_load, m.breach_force, d.clock)  # the points see it from the next step
         dt_c = min(dt_c, dt_cut)
     return dt_c < np.inf
+
+
+@njit(cache=True, parallel=True)
+def assemble_beside_contact(m, d, t_load, t, sums, out):
+    """assemble (its serial pass: sums empty) and contact at time t (s) side by side, one on
+    each of two threads: neither writes an array the other touches (the contact forces go to
+    d.f_contact, f_ext and f_int are the assembly's). out (4,) scratch. Returns (num, den,
+    w_old) of assemble and contact's hit."""
+    for k in prange(2):
+        if k == 0:
+            out[0], out[1], out[2] = assemble(m, d, t_load, sums)
+        else:
+            out[3] = 1.0 if contact(m, d, t) else 0.0
+    return out[0], out[1], out[2], out[3] > 0.0
 
 
 @njit(cache=True)
@@ -343,11 +365,12 @@ def stable_step(d, c, dt_elem, lam_e, lam_hat, lam_c, lam_new, t):
 
 
 @njit(cache=True)
-def motion(m, d, c, t, dt, dt_prev, num, den, w_ext_old, e_hg, sums):
+def motion(m, d, c, t, dt, dt_prev, num, den, w_ext_old, e_hg, hit, sums):
     """Integration, boundary conditions and bookkeeping of the step from t (s) over dt (s),
     one pass over the nodes (_move_node): the damping alpha (fixed, or Underwood's adaptive
     dynamic relaxation from the Rayleigh quotient num / den of the last increment, see
-    assemble), v^{n+1/2} by central differences, the prescribed dofs' velocities that land
+    assemble), the contact forces added to f_ext where hit (see contact), v^{n+1/2} by central
+    differences, the prescribed dofs' velocities that land
     exactly on their targets at t + dt and their reactions, x^{n+1} = x^n + dt v^{n+1/2}; the
     energies (kinetic at step n, damping, hourglass e_hg J, the external work of the last step,
     trapezoidal like the element work in e_int, from w_ext_old J, the work term of the loads it
@@ -365,12 +388,12 @@ def motion(m, d, c, t, dt, dt_prev, num, den, w_ext_old, e_hg, sums):
     amp = interp(min(t + dt, c.hold_time), m.bc_t, m.bc_v)
     if sums.shape[0] > 0:
         pv, pbc, w_ext_new, ke, wbc = _move_blocks(
-            m.X, m.bc_ptr, m.bc_dofs, m.bc_vals, amp, d.mass, d.f_ext, d.f_int, dt, dt_avg,
-            alpha, c1, c2, d.x, d.v, d.v_old, d.dx_prev, d.react, sums)
+            m.X, m.bc_ptr, m.bc_dofs, m.bc_vals, amp, d.mass, d.f_ext, d.f_contact, hit, d.f_int,
+            dt, dt_avg, alpha, c1, c2, d.x, d.v, d.v_old, d.dx_prev, d.react, sums)
     else:
         pv, pbc, w_ext_new, ke, wbc = _move_serial(
-            m.X, m.bc_ptr, m.bc_dofs, m.bc_vals, amp, d.mass, d.f_ext, d.f_int, dt, dt_avg,
-            alpha, c1, c2, d.x, d.v, d.v_old, d.dx_prev, d.react)
+            m.X, m.bc_ptr, m.bc_dofs, m.bc_vals, amp, d.mass, d.f_ext, d.f_contact, hit, d.f_int,
+            dt, dt_avg, alpha, c1, c2, d.x, d.v, d.v_old, d.dx_prev, d.react)
     d.en[EN_EXT] += 0.5 * (w_ext_old + w_ext_new)
     d.en[EN_EXT] += wbc
     for b in range(d.body_wrench.shape[0]):
@@ -402,6 +425,7 @@ def advance(m, d, c):
     nn = d.mass.shape[0]
     nblocks = (nn + NODE_BLOCK - 1) // NODE_BLOCK if nn >= NODAL_PARALLEL_MIN else 0
     sums = np.zeros((nblocks, _N_SUMS))  # the blocks' sums (none for serial passes)
+    out = np.zeros(4)  # assemble_beside_contact's results
     stiffening = stiffening_bound(m.prony_g)  # 1 without a Prony series
     while d.clock[CK_T] < c.t_end * (1.0 - 1e-12) - 1e-15:
         if steps >= c.max_steps:
@@ -412,17 +436,26 @@ def advance(m, d, c):
             return INVERTED, first_inv
         n_deleted = failure(m, d)
         t = d.clock[CK_T]
-        num, den, w_ext_old = assemble(m, d, min(t, c.hold_time), sums)
-        # before the contact, which damages the cut elements after their forces were taken
-        lam_inc = num / den if den > 0.0 else 0.0
         lam_e = 4.0 / (dt_elem * dt_elem)  # the element bound's frequency^2 (0: no element)
-        lam_hat = global_estimate(m, d, c.global_every, lam_e, stiffening, n_deleted, lam_inc)
-        hit = contact(m, d, t)
+        if nblocks == 0 and not updates_now(d, c.global_every, n_deleted):
+            num, den, w_ext_old, hit = assemble_beside_contact(m, d, min(t, c.hold_time), t,
+                                                               sums, out)
+            lam_inc = num / den if den > 0.0 else 0.0
+            lam_hat = global_estimate(m, d, c.global_every, lam_e, stiffening, n_deleted,
+                                      lam_inc)
+        else:
+            num, den, w_ext_old = assemble(m, d, min(t, c.hold_time), sums)
+            lam_inc = num / den if den > 0.0 else 0.0
+            # before the contact, which damages the cut elements after their forces were
+            # taken: the estimate's probe then sees the damage those forces saw
+            lam_hat = global_estimate(m, d, c.global_every, lam_e, stiffening, n_deleted,
+                                      lam_inc)
+            hit = contact(m, d, t)
         lam_c, lam_new = hold_contact(d, hit, lam_e)
         dt_crit, dt = stable_step(d, c, dt_elem, lam_e, lam_hat, lam_c, lam_new, t)
         if c.dt_fixed > dt_crit:
             return DT_ABOVE_STABLE, steps
-        ke = motion(m, d, c, t, dt, dt_prev, num, den, w_ext_old, e_hg, sums)
+        ke = motion(m, d, c, t, dt, dt_prev, num, den, w_ext_old, e_hg, hit, sums)
         steps += 1
         if not (math.isfinite(ke) and math.isfinite(dt_crit)):
             return NONFINITE, steps
