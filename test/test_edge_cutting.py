@@ -152,7 +152,7 @@ def _contact_of_one_point(m, mesh, x, seeded, p, tip):
     one = [np.ascontiguousarray(a[p:p + 1]) for a in (seeded.elem, seeded.n, seeded.gated)]
     npts = np.bincount(seeded.elem, minlength=mesh.n_elems)
     node_k, wrench = np.zeros(mesh.n_nodes), np.zeros((1, 6))
-    dt_c, _ = add_embedded_contact(
+    dt_c, _, _ = add_embedded_contact(
         m.conn, m.cut_law, m.cut_k, m.body_ptr, m.plane_cuts, 0.0, 1e-6,
         one[0], np.array([0, 1]), one[1], one[2], npts,
         x, np.zeros_like(x), np.ones(mesh.n_nodes), 0.0, np.ones(mesh.n_elems, np.uint8), wp, wn,
@@ -218,11 +218,12 @@ def _drive_one_point(rise, release, spacing, samples=20001):
     for t in ts:
         f_ext, wrench = np.zeros_like(x), np.zeros((1, 6))
         node_k[:] = 0.0  # the caller zeroes it
-        dt_c, _ = add_embedded_contact(
+        dt_c, _, n_hit = add_embedded_contact(
             m.conn, m.cut_law, m.cut_k, m.body_ptr, m.plane_cuts, 0.0, 1e-6,
             one[0], np.array([0, 1]), one[1], one[2], npts,
             x, np.zeros_like(x), mass, t, alive, wp, wn, vel, tip0[None].copy(), clock,
             dmg, cut, gmax, ncut, node_k, run_hit, f_ext, wrench, en)
+        assert n_hit == (1 if np.any(wrench) else 0)  # the one run, listed when it acts
         if np.any(wrench) and not cut[0]:  # in contact: the step of its springs
             assert dt_c == pytest.approx(dt_one, rel=1e-12)
             np.testing.assert_allclose(node_k, k_a, rtol=1e-12, atol=0.0)

@@ -93,8 +93,8 @@ class State(NamedTuple):
     # nodal forces
     f_int: np.ndarray        # (nn, 3) N
     f_ext: np.ndarray        # (nn, 3) N
-    f_contact: np.ndarray    # (nn, 3) N this step's contact forces, zero once the motion has
-                             # added them to f_ext
+    f_contact: np.ndarray    # (nn, 3) N this step's contact forces, zero once
+                             # stepper.add_contact_forces has added them to f_ext
     react: np.ndarray        # (nbc,) N reactions at the prescribed dofs
     # cut points (seeded on the blade's mid-plane when it meets the tissue, fe.cut_points)
     cpt_elem: np.ndarray     # (np,) element of each point, an element's points consecutive

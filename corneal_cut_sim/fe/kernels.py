@@ -329,7 +329,8 @@ def add_embedded_contact_chunked(conn, cut_law, k_pt, body_ptr, plane_cuts, mu, 
     what :func:`add_rigid_contact` added before. run_hit (nr,) lists the runs with a point in
     contact. Returns (the springs' critical step s, inf without contact; the
     layer's load N: the sum of the normal contact forces on the points of the posterior layer
-    before the puncture, for :func:`check_breach`).
+    before the puncture, for :func:`check_breach`; n_hit, the runs listed in run_hit[:n_hit],
+    whose elements' nodes are the only ones given forces).
     """
     dt_c = np.inf
     layer_load = 0.0
@@ -446,4 +447,4 @@ def add_embedded_contact_chunked(conn, cut_law, k_pt, body_ptr, plane_cuts, mu, 
             n = conn[e, a]
             if mass[n] > 0.0 and node_k[n] > 0.0:
                 dt_c = min(dt_c, 2.0 * math.sqrt(mass[n] / node_k[n]))
-    return dt_c, layer_load
+    return dt_c, layer_load, n_hit

@@ -76,10 +76,9 @@ def _gather_node(n, fe_rows, node_ptr, node_slot, mass, dx_prev, f_int, f_nodal,
 
 
 @njit(cache=True, inline="always")
-def _move_node(n, X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_contact, hit, f_int, dt,
-               dt_avg, alpha, c1, c2, x, v, v_old, dx_prev, react, pv, pbc, w, ke, wbc):
-    """Node n over the step dt (s; dt_avg the mean of this one and the last): with hit (a
-    contact spring acts this step), f_ext[n] += f_contact[n] and f_contact[n] <- 0 first;
+def _move_node(n, X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_int, dt, dt_avg, alpha,
+               c1, c2, x, v, v_old, dx_prev, react, pv, pbc, w, ke, wbc):
+    """Node n over the step dt (s; dt_avg the mean of this one and the last):
     v <- ((1 - alpha dt/2) v + dt a) / (1 + alpha dt/2) (c1, c2 the two factors; a node with
     zero mass stays at rest), v^{n-1/2} kept in v_old; its prescribed dofs (bc_dofs
     bc_ptr[n]..bc_ptr[n+1]-1, at bc_vals times the amplitude amp) get the velocity that lands
@@ -89,10 +88,6 @@ def _move_node(n, X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_contact, hit,
     dx_prev (J, the loads now over the last increment), ke the kinetic energy (J) at step n
     from v^n = (v^{n-1/2} + v^{n+1/2}) / 2, wbc the reactions' work (J) over the last
     increment (trapezoidal); returns them."""
-    if hit:
-        for i in range(3):
-            f_ext[n, i] += f_contact[n, i]
-            f_contact[n, i] = 0.0
     m = mass[n]
     w += f_ext[n, 0] * dx_prev[n, 0] + f_ext[n, 1] * dx_prev[n, 1] + f_ext[n, 2] * dx_prev[n, 2]
     if m > 0.0:
@@ -166,28 +161,28 @@ def _gather_blocks(fe, node_ptr, node_slot, mass, dx_prev, f_int, f_nodal, lam, 
 
 
 @njit(cache=True)
-def _move_serial(X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_contact, hit, f_int, dt,
-                 dt_avg, alpha, c1, c2, x, v, v_old, dx_prev, react):
+def _move_serial(X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_int, dt, dt_avg, alpha, c1,
+                 c2, x, v, v_old, dx_prev, react):
     """_move_node over all nodes in order. Returns (pv, pbc, w, ke, wbc)."""
     pv = pbc = w = ke = wbc = 0.0
     for n in range(mass.shape[0]):
-        pv, pbc, w, ke, wbc = _move_node(n, X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext,
-                                         f_contact, hit, f_int, dt, dt_avg, alpha, c1, c2, x, v,
-                                         v_old, dx_prev, react, pv, pbc, w, ke, wbc)
+        pv, pbc, w, ke, wbc = _move_node(n, X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_int,
+                                         dt, dt_avg, alpha, c1, c2, x, v, v_old, dx_prev, react,
+                                         pv, pbc, w, ke, wbc)
     return pv, pbc, w, ke, wbc
 
 
 @njit(cache=True, parallel=True)
-def _move_blocks(X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_contact, hit, f_int, dt,
-                 dt_avg, alpha, c1, c2, x, v, v_old, dx_prev, react, sums):
+def _move_blocks(X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_int, dt, dt_avg, alpha, c1,
+                 c2, x, v, v_old, dx_prev, react, sums):
     """_move_node over blocks of NODE_BLOCK nodes in parallel (see _gather_blocks)."""
     nn = mass.shape[0]
     for b in prange(sums.shape[0]):
         pv = pbc = w = ke = wbc = 0.0
         for n in range(b * NODE_BLOCK, min(nn, (b + 1) * NODE_BLOCK)):
             pv, pbc, w, ke, wbc = _move_node(n, X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext,
-                                             f_contact, hit, f_int, dt, dt_avg, alpha, c1, c2,
-                                             x, v, v_old, dx_prev, react, pv, pbc, w, ke, wbc)
+                                             f_int, dt, dt_avg, alpha, c1, c2, x, v, v_old,
+                                             dx_prev, react, pv, pbc, w, ke, wbc)
         sums[b, 0], sums[b, 1], sums[b, 2], sums[b, 3], sums[b, 4] = pv, pbc, w, ke, wbc
     pv = pbc = w = ke = wbc = 0.0
     for b in range(sums.shape[0]):
@@ -256,10 +251,11 @@ def assemble(m, d, t_load, sums):
 def contact(m, d, t):
     """Contact at time t (s): contact nodes and cut points against the rigid bodies
     (penalty, friction), the cutting of the points and the puncture check on the posterior
-    layer's load. Adds to d.f_contact (zero before; the motion adds it to f_ext), sets
-    body_wrench and d.node_k_contact (the springs' active
+    layer's load. Adds to d.f_contact (zero before; add_contact_forces moves it to f_ext),
+    sets body_wrench and d.node_k_contact (the springs' active
     stiffness on each node, N/m, from which the stable step follows: hold_contact; it is
-    zero already where no spring is held). Returns True if a spring acts."""
+    zero already where no spring is held). Returns (whether a spring acts, whether a rigid
+    contact node's does, the runs of cut points given forces: d.cpt_hit[:n])."""
     if d.clock[CK_HELD] > 0.0:
         d.node_k_contact[:] = 0.0
     dt_c = add_rigid_contact(
@@ -270,8 +266,10 @@ def contact(m, d, t):
         d.x, d.v, d.mass, t, d.plane_p, d.plane_n, d.body_v, d.body_ref,
         # Data out
         d.f_contact, d.body_wrench, d.node_k_contact)
+    rigid = dt_c < np.inf
+    n_runs = 0
     if d.cpt_elem.shape[0] > 0:
-        dt_cut, layer_load = add_embedded_contact_chunked(
+        dt_cut, layer_load, n_runs = add_embedded_contact_chunked(
             # Model
             m.conn, m.cut_law, m.cut_k, m.body_ptr, m.plane_cuts, m.friction, m.friction_v_eps,
             # Data in
@@ -283,21 +281,44 @@ def contact(m, d, t):
             d.body_wrench, d.en)
         check_breach(layer_load, m.breach_force, d.clock)  # the points see it from the next step
         dt_c = min(dt_c, dt_cut)
-    return dt_c < np.inf
+    return dt_c < np.inf, rigid, n_runs
+
+
+@njit(cache=True)
+def add_contact_forces(m, d, rigid, n_runs):
+    """f_ext += d.f_contact, and f_contact <- 0, at the nodes :func:`contact` gave forces:
+    the rigid contact's nodes with a spring acting (rigid), the nodes of the elements of the
+    runs d.cpt_hit[:n_runs]. A node met twice gets zero the second time."""
+    f, fc = d.f_ext, d.f_contact
+    if rigid:
+        for k in range(m.contact_nodes.shape[0]):
+            n = m.contact_nodes[k]
+            if d.node_k_contact[n] > 0.0:
+                for i in range(3):
+                    f[n, i] += fc[n, i]
+                    fc[n, i] = 0.0
+    for h in range(n_runs):
+        e = d.cpt_elem[d.cpt_run[d.cpt_hit[h]]]
+        for a in range(8):
+            n = m.conn[e, a]
+            for i in range(3):
+                f[n, i] += fc[n, i]
+                fc[n, i] = 0.0
 
 
 @njit(cache=True, parallel=True)
 def assemble_beside_contact(m, d, t_load, t, sums, out):
     """assemble (its serial pass: sums empty) and contact at time t (s) side by side, one on
     each of two threads: neither writes an array the other touches (the contact forces go to
-    d.f_contact, f_ext and f_int are the assembly's). out (4,) scratch. Returns (num, den,
-    w_old) of assemble and contact's hit."""
+    d.f_contact, f_ext and f_int are the assembly's). out (6,) scratch. Returns (num, den,
+    w_old) of assemble and contact's three results."""
     for k in prange(2):
         if k == 0:
             out[0], out[1], out[2] = assemble(m, d, t_load, sums)
         else:
-            out[3] = 1.0 if contact(m, d, t) else 0.0
-    return out[0], out[1], out[2], out[3] > 0.0
+            hit, rigid, n_runs = contact(m, d, t)
+            out[3], out[4], out[5] = hit, rigid, n_runs
+    return out[0], out[1], out[2], out[3] > 0.0, out[4] > 0.0, int(out[5])
 
 
 @njit(cache=True)
@@ -365,12 +386,11 @@ def stable_step(d, c, dt_elem, lam_e, lam_hat, lam_c, lam_new, t):
 
 
 @njit(cache=True)
-def motion(m, d, c, t, dt, dt_prev, num, den, w_ext_old, e_hg, hit, sums):
+def motion(m, d, c, t, dt, dt_prev, num, den, w_ext_old, e_hg, sums):
     """Integration, boundary conditions and bookkeeping of the step from t (s) over dt (s),
     one pass over the nodes (_move_node): the damping alpha (fixed, or Underwood's adaptive
     dynamic relaxation from the Rayleigh quotient num / den of the last increment, see
-    assemble), the contact forces added to f_ext where hit (see contact), v^{n+1/2} by central
-    differences, the prescribed dofs' velocities that land
+    assemble), v^{n+1/2} by central differences, the prescribed dofs' velocities that land
     exactly on their targets at t + dt and their reactions, x^{n+1} = x^n + dt v^{n+1/2}; the
     energies (kinetic at step n, damping, hourglass e_hg J, the external work of the last step,
     trapezoidal like the element work in e_int, from w_ext_old J, the work term of the loads it
@@ -388,12 +408,12 @@ def motion(m, d, c, t, dt, dt_prev, num, den, w_ext_old, e_hg, hit, sums):
     amp = interp(min(t + dt, c.hold_time), m.bc_t, m.bc_v)
     if sums.shape[0] > 0:
         pv, pbc, w_ext_new, ke, wbc = _move_blocks(
-            m.X, m.bc_ptr, m.bc_dofs, m.bc_vals, amp, d.mass, d.f_ext, d.f_contact, hit, d.f_int,
-            dt, dt_avg, alpha, c1, c2, d.x, d.v, d.v_old, d.dx_prev, d.react, sums)
+            m.X, m.bc_ptr, m.bc_dofs, m.bc_vals, amp, d.mass, d.f_ext, d.f_int, dt, dt_avg,
+            alpha, c1, c2, d.x, d.v, d.v_old, d.dx_prev, d.react, sums)
     else:
         pv, pbc, w_ext_new, ke, wbc = _move_serial(
-            m.X, m.bc_ptr, m.bc_dofs, m.bc_vals, amp, d.mass, d.f_ext, d.f_contact, hit, d.f_int,
-            dt, dt_avg, alpha, c1, c2, d.x, d.v, d.v_old, d.dx_prev, d.react)
+            m.X, m.bc_ptr, m.bc_dofs, m.bc_vals, amp, d.mass, d.f_ext, d.f_int, dt, dt_avg,
+            alpha, c1, c2, d.x, d.v, d.v_old, d.dx_prev, d.react)
     d.en[EN_EXT] += 0.5 * (w_ext_old + w_ext_new)
     d.en[EN_EXT] += wbc
     for b in range(d.body_wrench.shape[0]):
@@ -425,7 +445,7 @@ def advance(m, d, c):
     nn = d.mass.shape[0]
     nblocks = (nn + NODE_BLOCK - 1) // NODE_BLOCK if nn >= NODAL_PARALLEL_MIN else 0
     sums = np.zeros((nblocks, _N_SUMS))  # the blocks' sums (none for serial passes)
-    out = np.zeros(4)  # assemble_beside_contact's results
+    out = np.zeros(6)  # assemble_beside_contact's results
     stiffening = stiffening_bound(m.prony_g)  # 1 without a Prony series
     while d.clock[CK_T] < c.t_end * (1.0 - 1e-12) - 1e-15:
         if steps >= c.max_steps:
@@ -438,8 +458,8 @@ def advance(m, d, c):
         t = d.clock[CK_T]
         lam_e = 4.0 / (dt_elem * dt_elem)  # the element bound's frequency^2 (0: no element)
         if nblocks == 0 and not updates_now(d, c.global_every, n_deleted):
-            num, den, w_ext_old, hit = assemble_beside_contact(m, d, min(t, c.hold_time), t,
-                                                               sums, out)
+            num, den, w_ext_old, hit, rigid, n_runs = assemble_beside_contact(
+                m, d, min(t, c.hold_time), t, sums, out)
             lam_inc = num / den if den > 0.0 else 0.0
             lam_hat = global_estimate(m, d, c.global_every, lam_e, stiffening, n_deleted,
                                       lam_inc)
@@ -450,12 +470,13 @@ def advance(m, d, c):
             # taken: the estimate's probe then sees the damage those forces saw
             lam_hat = global_estimate(m, d, c.global_every, lam_e, stiffening, n_deleted,
                                       lam_inc)
-            hit = contact(m, d, t)
+            hit, rigid, n_runs = contact(m, d, t)
+        add_contact_forces(m, d, rigid, n_runs)
         lam_c, lam_new = hold_contact(d, hit, lam_e)
         dt_crit, dt = stable_step(d, c, dt_elem, lam_e, lam_hat, lam_c, lam_new, t)
         if c.dt_fixed > dt_crit:
             return DT_ABOVE_STABLE, steps
-        ke = motion(m, d, c, t, dt, dt_prev, num, den, w_ext_old, e_hg, hit, sums)
+        ke = motion(m, d, c, t, dt, dt_prev, num, den, w_ext_old, e_hg, sums)
         steps += 1
         if not (math.isfinite(ke) and math.isfinite(dt_crit)):
             return NONFINITE, steps
