@@ -126,7 +126,8 @@ class State(NamedTuple):
     gs_x: np.ndarray         # (nn, 3) m scratch: the probed coordinates
     gs_fe: np.ndarray        # (ne, 8, 3) N scratch: the probe's element forces
     gs_frames: np.ndarray    # (ne, nq, 9) scratch: the probe's eigen-solver frames
-    gs_elem: np.ndarray      # (6, ne) scratch: the probe's e_int, e_strain, sig_vm, dt_e, dmg, eps0
+    gs_elem: np.ndarray      # (7, ne) scratch: the probe's e_int, e_strain, sig_vm, dt_e, dmg,
+                             # eps0; row 6 the damage the step's element forces saw
     # bookkeeping
     en: np.ndarray           # (N_EN,) J energies
     clock: np.ndarray        # (N_CK,) time, step, damping...

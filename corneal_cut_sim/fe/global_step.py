@@ -87,10 +87,11 @@ def _node_force(rows, node_ptr, node_slot, n):
 @njit(cache=True)
 def _probe_forces(m, d, x):
     """Element forces at coordinates x (nn, 3) m into d.gs_fe (zero for deleted elements,
-    which the kernel skips), the state untouched (its frames, damage and onset strains are
-    copied into scratch first)."""
+    which the kernel skips), the state untouched (its frames, onset strains and the damage the
+    step's element forces saw, d.gs_elem[6] (see :func:`keep_damage`), are copied into scratch
+    first)."""
     d.gs_frames[...] = d.frames
-    d.gs_elem[4, :] = d.dmg
+    d.gs_elem[4, :] = d.gs_elem[6]
     d.gs_elem[5, :] = d.eps0
     element_forces(m.X, m.conn, m.dndx, m.wdet, m.gamma, m.hg_scale, m.char_len, m.rho_e,
                    m.params, m.eps_f, m.elem_blocks, not m.has_cut,
@@ -204,6 +205,16 @@ def updates_now(d, every, n_deleted):
     if every <= 0:
         return False
     return (n_deleted > 0 and d.clock[CK_GS_RATIO] > 0.0) or int(d.clock[CK_STEPS]) % every == 0
+
+
+@njit(cache=True)
+def keep_damage(d, every, n_deleted):
+    """On a step where :func:`global_estimate` probes, keep the damage d.dmg (ne,) as the
+    step's element forces saw it in d.gs_elem[6]: the contact, which may run first, damages
+    the elements it cuts, and a probe seeing that damage beside forces that did not would
+    difference the two."""
+    if updates_now(d, every, n_deleted):
+        d.gs_elem[6, :] = d.dmg
 
 
 @njit(cache=True)

@@ -78,7 +78,7 @@ class ExplicitSolver:
             gs_v=v0.copy(), gs_v0=v0, gs_k=np.zeros(nn), gs_w=np.zeros((nn, 3)),
             gs_x=np.zeros((nn, 3)),
             gs_fe=np.zeros((ne, 8, 3)), gs_frames=np.zeros((ne, m.dndx.shape[1], 9)),
-            gs_elem=np.zeros((6, ne)),
+            gs_elem=np.zeros((7, ne)),
             en=np.zeros(K.N_EN), clock=np.zeros(K.N_CK))
 
     def __getattr__(self, name):

@@ -5,8 +5,7 @@ Controls) and runs the phases of a step, each a small function of them, in order
 forces (element kernel, f_int^n) -> failure (deletion, Eq. 4) -> assembly of f_int and the
 external loads (nodal loads, follower pressure) -> contact (rigid bodies with friction, cut
 points and their cutting; on a model with serial nodal passes it runs beside the assembly, one
-on each of two threads, except on a step where the global estimate probes the elements) ->
-stable step (dt^{n+1/2} from the current tangent stiffness) ->
+on each of two threads) -> the global stable-step estimate -> stable step (dt^{n+1/2} from the current tangent stiffness) ->
 motion (velocity with mass-proportional damping alpha, fixed or adaptive dynamic relaxation by
 Underwood's Rayleigh quotient; prescribed dofs and reactions; energies and
 x^{n+1} = x^n + dt v^{n+1/2}).
@@ -16,7 +15,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from corneal_cut_sim.fe.global_step import global_estimate, updates_now
+from corneal_cut_sim.fe.global_step import global_estimate, keep_damage
 from corneal_cut_sim.fe.kernels import (CK_ALPHA, CK_DT, CK_DTCRIT, CK_GS_LAM, CK_HELD,
                                         CK_STEPS, CK_T, DT_ABOVE_STABLE, EN_DAMP, EN_EXT,
                                         EN_HG, EN_KIN, INVERTED, MAX_STEPS, NONFINITE, OK,
@@ -456,22 +455,17 @@ def advance(m, d, c):
             return INVERTED, first_inv
         n_deleted = failure(m, d)
         t = d.clock[CK_T]
-        lam_e = 4.0 / (dt_elem * dt_elem)  # the element bound's frequency^2 (0: no element)
-        if nblocks == 0 and not updates_now(d, c.global_every, n_deleted):
+        keep_damage(d, c.global_every, n_deleted)  # the contact may damage the cut elements
+        if nblocks == 0:
             num, den, w_ext_old, hit, rigid, n_runs = assemble_beside_contact(
                 m, d, min(t, c.hold_time), t, sums, out)
-            lam_inc = num / den if den > 0.0 else 0.0
-            lam_hat = global_estimate(m, d, c.global_every, lam_e, stiffening, n_deleted,
-                                      lam_inc)
         else:
             num, den, w_ext_old = assemble(m, d, min(t, c.hold_time), sums)
-            lam_inc = num / den if den > 0.0 else 0.0
-            # before the contact, which damages the cut elements after their forces were
-            # taken: the estimate's probe then sees the damage those forces saw
-            lam_hat = global_estimate(m, d, c.global_every, lam_e, stiffening, n_deleted,
-                                      lam_inc)
             hit, rigid, n_runs = contact(m, d, t)
         add_contact_forces(m, d, rigid, n_runs)
+        lam_inc = num / den if den > 0.0 else 0.0
+        lam_e = 4.0 / (dt_elem * dt_elem)  # the element bound's frequency^2 (0: no element)
+        lam_hat = global_estimate(m, d, c.global_every, lam_e, stiffening, n_deleted, lam_inc)
         lam_c, lam_new = hold_contact(d, hit, lam_e)
         dt_crit, dt = stable_step(d, c, dt_elem, lam_e, lam_hat, lam_c, lam_new, t)
         if c.dt_fixed > dt_crit:
