@@ -4,8 +4,8 @@
 Controls) and runs the phases of a step, each a small function of them, in order:
 forces (element kernel, f_int^n) -> failure (deletion, Eq. 4) -> assembly of f_int and the
 external loads (nodal loads, follower pressure) -> contact (rigid bodies with friction, cut
-points and their cutting; on a model with serial nodal passes it runs beside the assembly, one
-on each of two threads) -> the global stable-step estimate -> stable step (dt^{n+1/2} from the current tangent stiffness) ->
+points and their cutting; on a model with contact and serial nodal passes it runs beside the
+assembly, one on each of two threads) -> the global stable-step estimate -> stable step (dt^{n+1/2} from the current tangent stiffness) ->
 motion (velocity with mass-proportional damping alpha, fixed or adaptive dynamic relaxation by
 Underwood's Rayleigh quotient; prescribed dofs and reactions; energies and
 x^{n+1} = x^n + dt v^{n+1/2}).
@@ -445,6 +445,8 @@ def advance(m, d, c):
     nblocks = (nn + NODE_BLOCK - 1) // NODE_BLOCK if nn >= NODAL_PARALLEL_MIN else 0
     sums = np.zeros((nblocks, _N_SUMS))  # the blocks' sums (none for serial passes)
     out = np.zeros(6)  # assemble_beside_contact's results
+    # the contact beside a serial assembly, where the model has contact to run
+    beside = nblocks == 0 and (m.contact_nodes.shape[0] > 0 or d.cpt_elem.shape[0] > 0)
     stiffening = stiffening_bound(m.prony_g)  # 1 without a Prony series
     while d.clock[CK_T] < c.t_end * (1.0 - 1e-12) - 1e-15:
         if steps >= c.max_steps:
@@ -456,7 +458,7 @@ def advance(m, d, c):
         n_deleted = failure(m, d)
         t = d.clock[CK_T]
         keep_damage(d, c.global_every, n_deleted)  # the contact may damage the cut elements
-        if nblocks == 0:
+        if beside:
             num, den, w_ext_old, hit, rigid, n_runs = assemble_beside_contact(
                 m, d, min(t, c.hold_time), t, sums, out)
         else:
