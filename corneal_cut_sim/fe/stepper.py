@@ -5,10 +5,10 @@ Controls) and runs the phases of a step, each a small function of them, in order
 forces (element kernel, f_int^n) -> failure (deletion, Eq. 4) -> assembly of f_int and the
 external loads (nodal loads, follower pressure) -> contact (rigid bodies with friction, cut
 points and their cutting; on a model with contact and serial nodal passes it runs beside the
-assembly, one on each of two threads) -> the global stable-step estimate -> stable step (dt^{n+1/2} from the current tangent stiffness) ->
-motion (velocity with mass-proportional damping alpha, fixed or adaptive dynamic relaxation by
-Underwood's Rayleigh quotient; prescribed dofs and reactions; energies and
-x^{n+1} = x^n + dt v^{n+1/2}).
+assembly, one on each of two threads) -> the global stable-step estimate -> stable step
+(dt^{n+1/2} from the current tangent stiffness) -> motion (velocity with mass-proportional
+damping alpha, fixed or adaptive dynamic relaxation by Underwood's Rayleigh quotient;
+prescribed dofs and reactions; energies and x^{n+1} = x^n + dt v^{n+1/2}).
 """
 import math
 
@@ -30,10 +30,10 @@ from corneal_cut_sim.fe.viscoelastic import stiffening_bound, viscoelastic_force
 #: boundary conditions, energies and motion). Models of at least NODAL_PARALLEL_MIN nodes run
 #: them in parallel over fixed blocks of NODE_BLOCK nodes, each block's sums kept apart and
 #: added in block order: the same bits on any number of threads. Smaller ones run them serially,
-#: the assembly beside the contact (assemble_beside_contact). On the idle 2-core machine (AMD EPYC),
-#: 10k elements (11,638 nodes) on 2 threads: 8.9 M element-steps/s with serial passes, 10.3
-#: with blocked ones (0.33 -> 0.36x the bare kernel); 2k elements (2,548 nodes): 8.3 serial,
-#: 7.3 blocked.
+#: the assembly beside the contact (assemble_beside_contact). On the idle 2-core machine
+#: (AMD EPYC), 10k elements (11,638 nodes) on 2 threads: 8.9 M element-steps/s with serial
+#: passes, 10.3 with blocked ones (0.33 -> 0.36x the bare kernel); 2k elements (2,548 nodes):
+#: 8.3 serial, 7.3 blocked.
 NODE_BLOCK = 512
 NODAL_PARALLEL_MIN = 8192
 #: sums per block: (num, den, w) of the gather; (m v^2, the bcs' damping, w, ke, the bcs'
