@@ -359,10 +359,10 @@ def stable_step(d, c, dt_elem, lam_e, lam_hat, lam_c, lam_new, t):
     (1/s^2, fe.global_step), lam_hat plus the springs' stiffening since its update lam_new,
     never above the series bound; it is kept in the clock (CK_GS_LAM). dt_crit = 2 / sqrt(lam).
     The step taken is dt_fixed, cut to land on t_end, or dt_want = min(dt_max, safety
-    dt_crit) balanced over what is left to t_end: (t_end - t) / ceil((t_end - t) / dt_want). Equal steps, not a short one at the end:
-    central differences with a short step before each long one (the interval of every advance
-    call) grew a mode at 0.86 of its critical step, with a step below the critical step
-    throughout. Returns (dt_crit, dt) s."""
+    dt_crit) balanced over what is left to t_end: (t_end - t) / ceil((t_end - t) / dt_want).
+    Equal steps, not a short one at the end: central differences with a short step before each
+    long one (the interval of every advance call) grew a mode at 0.86 of its critical step, with
+    a step below the critical step throughout. Returns (dt_crit, dt) s."""
     if lam_hat > 0.0:
         lam = min(lam_e + lam_c, lam_hat + lam_new)
         d.clock[CK_GS_LAM] = lam
