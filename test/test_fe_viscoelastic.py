@@ -19,6 +19,7 @@ from corneal_cut_sim.fe.mesh import box_mesh
 from corneal_cut_sim.fe.model import Loads, build_model
 from corneal_cut_sim.fe.solver import ExplicitSolver
 from corneal_cut_sim.fe.stepper import forces
+from corneal_cut_sim.fe.team import new_team
 from fe_helpers import distorted_box, ramp
 
 H = 1e-3  # element size (m)
@@ -139,7 +140,7 @@ def test_absent_prony_series_leaves_the_forces_to_the_element_kernel():
         m, d = s.model.arrays, s.state
         a, b = s.snapshot(), s.snapshot()
         st_a = d._replace(**a)
-        forces(m, st_a, s.dt)
+        forces(m, st_a, s.dt, new_team())
         st_b = d._replace(**b)
         K.element_forces(m.X, m.conn, m.dndx, m.wdet, m.gamma, m.hg_scale, m.char_len,
                          m.rho_e, m.params, m.eps_f, m.elem_blocks, not m.has_cut, st_b.x,

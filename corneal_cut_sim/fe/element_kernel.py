@@ -375,24 +375,45 @@ def _blocks(b0, b1, X, conn, blocks, params, eps_f, fail_stress, x, v, dt_prev, 
 _RUNS = 16
 
 
+@njit(cache=True)
+def one_point_runs(ne):
+    """The runs (>= 1) the one-point elements of a model of ne elements are split into."""
+    return max(min(_RUNS, (ne + LANES - 1) // LANES), 1)
+
+
+@njit(cache=True)
+def one_point_run(r, nr, X, conn, blocks, params, eps_f, fail_stress, x, v, dt_prev, alive, fe,
+                  frames, e_int, e_strain, sig_vm, dt_e, dmg, eps0):
+    """Run r of nr (one_point_runs): its consecutive blocks, serially. Returns (dt_min,
+    inverted, first inverted, hourglass energy) of the run."""
+    nb = (conn.shape[0] + LANES - 1) // LANES
+    return _blocks(r * nb // nr, (r + 1) * nb // nr, X, conn, blocks, params, eps_f, fail_stress,
+                   x, v, dt_prev, alive, fe, frames, e_int, e_strain, sig_vm, dt_e, dmg, eps0)
+
+
+@njit(cache=True)
+def failure_stress(params, elem_failure):
+    """The stress A (Pa) at which an element's damage starts, inf if elem_failure is off."""
+    return params[P_FAIL] if elem_failure else np.inf
+
+
 @njit(parallel=True, cache=True)
 def _forces_one_point(X, conn, blocks, params, eps_f, fail_stress, x, v, dt_prev, alive, fe,
                       frames, e_int, e_strain, sig_vm, dt_e, dmg, eps0):
-    """nq == 1: the blocks of LANES elements, in _RUNS runs in parallel. The runs' hourglass
-    energies are added in run order after the parallel loop (a reduction in it would add
-    them in an order that depends on the threads); the other results are exact in any
-    order (min, integer sums)."""
+    """nq == 1: the blocks of LANES elements, in one_point_runs runs in parallel. The runs'
+    hourglass energies are added in run order after the parallel loop (a reduction in it
+    would add them in an order that depends on the threads); the other results are exact in
+    any order (min, integer sums)."""
     ne = conn.shape[0]
-    nb = (ne + LANES - 1) // LANES
-    nr = max(min(_RUNS, nb), 1)
+    nr = one_point_runs(ne)
     ehg_runs = carray(stack_f64(_RUNS), (_RUNS,))
     dt_min = np.inf
     n_inv = 0
     first_inv = ne
     for r in prange(nr):
-        dtb, nib, fib, ehb = _blocks(r * nb // nr, (r + 1) * nb // nr, X, conn, blocks, params,
-                                     eps_f, fail_stress, x, v, dt_prev, alive, fe, frames, e_int,
-                                     e_strain, sig_vm, dt_e, dmg, eps0)
+        dtb, nib, fib, ehb = one_point_run(r, nr, X, conn, blocks, params, eps_f, fail_stress,
+                                           x, v, dt_prev, alive, fe, frames, e_int, e_strain,
+                                           sig_vm, dt_e, dmg, eps0)
         ehg_runs[r] = ehb
         dt_min = min(dt_min, dtb)
         n_inv += nib
@@ -500,7 +521,7 @@ def element_forces(X, conn, dndx, wdet, gamma, hg_scale, char_len, rho_e, params
     read their constants from blocks (:func:`block_constants` of dndx, gamma, wdet, hg_scale,
     char_len and rho_e). Returns (dt_min, n_inverted, first_inverted, hourglass energy).
     """
-    fail_stress = params[P_FAIL] if elem_failure else np.inf
+    fail_stress = failure_stress(params, elem_failure)
     if dndx.shape[1] == 1:
         return _forces_one_point(X, conn, blocks, params, eps_f, fail_stress, x, v, dt_prev,
                                  alive, fe, frames, e_int, e_strain, sig_vm, dt_e, dmg, eps0)

@@ -52,6 +52,7 @@ from numba import njit
 
 from corneal_cut_sim.fe.element_kernel import element_forces
 from corneal_cut_sim.fe.kernels import CK_GS_LAM, CK_GS_RATIO, CK_STEPS
+from corneal_cut_sim.fe.team import ON, PROBE, element_job
 
 #: the probe displacement's largest component over the shortest element length (-)
 PERTURB_REL = 1e-6
@@ -85,32 +86,36 @@ def _node_force(rows, node_ptr, node_slot, n):
 
 
 @njit(cache=True)
-def _probe_forces(m, d, x):
-    """Element forces at coordinates x (nn, 3) m into d.gs_fe (zero for deleted elements,
-    which the kernel skips), the state untouched (its frames, onset strains and the damage the
-    step's element forces saw, d.gs_elem[6] (see :func:`keep_damage`), are copied into scratch
-    first)."""
+def _probe_forces(m, d, at_probe, team):
+    """Element forces at the probed coordinates d.gs_x (at_probe) or at d.x, into d.gs_fe
+    (zero for deleted elements, which the kernel skips), the state untouched (its frames,
+    onset strains and the damage the step's element forces saw, d.gs_elem[6] (see
+    :func:`keep_damage`), are copied into scratch first). team: :mod:`team`'s arrays; with
+    its jobs on, the kernel's runs are a job for the team."""
     d.gs_frames[...] = d.frames
     d.gs_elem[4, :] = d.gs_elem[6]
     d.gs_elem[5, :] = d.eps0
-    element_forces(m.X, m.conn, m.dndx, m.wdet, m.gamma, m.hg_scale, m.char_len, m.rho_e,
-                   m.params, m.eps_f, m.elem_blocks, not m.has_cut,
-                   x, d.v, 0.0, d.alive,
-                   d.gs_fe, d.gs_frames, d.gs_elem[0], d.gs_elem[1], d.gs_elem[2], d.gs_elem[3],
-                   d.gs_elem[4], d.gs_elem[5])
+    if team[0][ON] != 0:
+        element_job(m, d, team, PROBE, 0.0, at_probe)
+    else:
+        element_forces(m.X, m.conn, m.dndx, m.wdet, m.gamma, m.hg_scale, m.char_len, m.rho_e,
+                       m.params, m.eps_f, m.elem_blocks, not m.has_cut,
+                       d.gs_x if at_probe else d.x, d.v, 0.0, d.alive,
+                       d.gs_fe, d.gs_frames, d.gs_elem[0], d.gs_elem[1], d.gs_elem[2],
+                       d.gs_elem[3], d.gs_elem[4], d.gs_elem[5])
     for e in range(m.conn.shape[0]):
         if d.alive[e] == 0:
             d.gs_fe[e, :, :] = 0.0
 
 
 @njit(cache=True)
-def power_iteration(m, d, stiffening):
+def power_iteration(m, d, stiffening, team):
     """One power iteration on M^-1 (K + D) at the current coordinates, D = diag(d.gs_k) (nn,)
     N/m the contact springs' bound: d.gs_v (nn, 3) becomes M^-1 (K + D) v, M-normalised.
     f_int(x) is d.f_int, unless the material has a Prony series (the stepper's forces include
     its overstress), when it is evaluated here too. stiffening: the factor (>= 1) on the
-    elements' part of the quotient. Returns lam_RQ (1/s^2), 0 if the iterate vanished (it is
-    then started again)."""
+    elements' part of the quotient. team: see _probe_forces. Returns lam_RQ (1/s^2), 0 if the
+    iterate vanished (it is then started again)."""
     v, w = d.gs_v, d.gs_w
     nn = v.shape[0]
     vmax = 0.0
@@ -123,7 +128,7 @@ def power_iteration(m, d, stiffening):
     rows = d.gs_fe.reshape((d.gs_fe.shape[0] * 8, 3))
     base = m.prony_g.shape[0] > 0
     if base:  # f_int(x) without the overstress, into w
-        _probe_forces(m, d, d.x)
+        _probe_forces(m, d, False, team)
         for n in range(nn):
             w[n, 0], w[n, 1], w[n, 2] = _node_force(rows, m.node_ptr, m.node_slot, n)
     else:
@@ -132,7 +137,7 @@ def power_iteration(m, d, stiffening):
     for n in range(nn):
         for i in range(3):
             xp[n, i] = d.x[n, i] + h * v[n, i]
-    _probe_forces(m, d, xp)
+    _probe_forces(m, d, True, team)
     vmw = vdv = vmv = 0.0
     for n in range(nn):
         mn = d.mass[n]
@@ -218,7 +223,7 @@ def keep_damage(d, every, n_deleted):
 
 
 @njit(cache=True)
-def global_estimate(m, d, every, lam_e, stiffening, n_deleted, lam_inc):
+def global_estimate(m, d, every, lam_e, stiffening, n_deleted, lam_inc, team):
     """The guarded global estimate lam_hat (1/s^2) of the highest frequency^2 of M^-1 (K + D)
     (module docstring), 0 when every <= 0 (the stepper then takes the series bound). lam_e
     (1/s^2): the element bound (2 / dt_e)^2, 0 without live elements; rho = lam_hat / lam_e
@@ -229,7 +234,7 @@ def global_estimate(m, d, every, lam_e, stiffening, n_deleted, lam_inc):
     factor 1 + sum g (-). lam_inc (1/s^2): the Rayleigh quotient of the last increment
     (dx . (f_int - the last f_int)) / (dx . M dx), another lower bound of lam_max, and the one
     the motion excites: when (1 + MARGIN) lam_inc exceeds the estimate, rho is raised to it at
-    once and the iterate restarts from that increment."""
+    once and the iterate restarts from that increment. team: see _probe_forces."""
     if every <= 0 or not (lam_e > 0.0):
         return 0.0
     rho = d.clock[CK_GS_RATIO]
@@ -245,7 +250,7 @@ def global_estimate(m, d, every, lam_e, stiffening, n_deleted, lam_inc):
             seed_deleted(m, d)
         lam_rq = 0.0
         for _ in range(BURST if burst else 1):
-            lam_rq = power_iteration(m, d, stiffening)
+            lam_rq = power_iteration(m, d, stiffening, team)
         lam_used = d.clock[CK_GS_LAM]
         if rho > 0.0 and lam_used > 0.0:
             lam = max((1.0 + MARGIN) * lam_rq, lam_used if burst else (1.0 - DECAY) * lam_used)

@@ -16,8 +16,8 @@ from corneal_cut_sim.fe.cut_points import CHUNK
 from corneal_cut_sim.fe.element_kernel import element_forces  # noqa: F401 (re-exported)
 from corneal_cut_sim.fe.lanes import stack_f64
 
-# status codes returned by advance()
-OK, INVERTED, DT_ABOVE_STABLE, NONFINITE, MAX_STEPS = 0, 1, 2, 3, 4
+# status codes returned by advance() (RAISED: a kernel raised inside the team's region)
+OK, INVERTED, DT_ABOVE_STABLE, NONFINITE, MAX_STEPS, RAISED = 0, 1, 2, 3, 4, 5
 # layout of the energy vector (J)
 EN_KIN, EN_INT, EN_EXT, EN_DAMP, EN_DEL, EN_STRAIN, EN_HG, EN_CUT = 0, 1, 2, 3, 4, 5, 6, 7
 N_EN = 8

@@ -1,6 +1,7 @@
 """ExplicitSolver: owns the state arrays and drives the numba stepper."""
 import math
 
+import numba
 import numpy as np
 
 from corneal_cut_sim.fe import kernels as K
@@ -163,7 +164,8 @@ class ExplicitSolver:
         controls = Controls(self.damping, self.adaptive_dr, self.dt_max, self.dt_fixed,
                             self.safety, float(t_end), int(max_steps), float(hold_time),
                             self.global_every)
-        status, info = advance(self.model.arrays, self.state, controls)
+        status, info = advance(self.model.arrays, self.state, controls,
+                               numba.get_num_threads())
         if status == K.INVERTED:
             raise InstabilityError(f"element {info} inverted (det F <= 0) at t={self.time:.6g} s")
         if status == K.DT_ABOVE_STABLE:
@@ -171,6 +173,9 @@ class ExplicitSolver:
                                f"{self.clock[K.CK_DTCRIT]:.3e} s reached at t={self.time:.6g} s")
         if status == K.NONFINITE:
             raise InstabilityError(f"non-finite energy at t={self.time:.6g} s: the run blew up")
+        if status == K.RAISED:
+            raise InstabilityError(f"a kernel raised inside the solver's threads at "
+                                   f"t={self.time:.6g} s; the state is not reliable")
         return status
 
     def step(self, n=1):

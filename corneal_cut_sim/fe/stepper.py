@@ -18,11 +18,14 @@ from numba import njit, prange
 from corneal_cut_sim.fe.global_step import global_estimate, keep_damage
 from corneal_cut_sim.fe.kernels import (CK_ALPHA, CK_DT, CK_DTCRIT, CK_GS_LAM, CK_HELD,
                                         CK_STEPS, CK_T, DT_ABOVE_STABLE, EN_DAMP, EN_EXT,
-                                        EN_HG, EN_KIN, INVERTED, MAX_STEPS, NONFINITE, OK,
+                                        EN_HG, EN_KIN, INVERTED, MAX_STEPS, NONFINITE, OK, RAISED,
                                         add_embedded_contact_chunked, add_follower_pressure,
                                         add_rigid_contact, check_breach, delete_failed,
                                         element_forces, interp)
 from corneal_cut_sim.fe.material import P_G0
+from corneal_cut_sim.fe.team import (ELEMENTS, FAULT, ON, PROBE, ROLE, STOP, atomic_add,
+                                     atomic_store, claim, element_item, element_job, finish,
+                                     new_team, next_job, post, wait_done)
 from corneal_cut_sim.fe.viscoelastic import stiffening_bound, viscoelastic_forces
 
 
@@ -195,18 +198,22 @@ def _move_blocks(X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_int, dt, dt_av
 
 # -- the phases of a step: m ModelArrays (read-only), d State (updated in place), c Controls --
 @njit(cache=True)
-def forces(m, d, dt_prev):
-    """Forces: the element kernel, fe (ne, 8, 3) at the current x, damage on the way, then the
-    Prony overstress if the material has one. Returns (the elements' critical step s, inverted
-    elements, first inverted, hourglass energy J)."""
-    dt_elem, n_inv, first_inv, e_hg = element_forces(
-        # Model
-        m.X, m.conn, m.dndx, m.wdet, m.gamma, m.hg_scale, m.char_len, m.rho_e, m.params,
-        m.eps_f, m.elem_blocks, not m.has_cut,  # with a cut, Eq. 4 acts through the puncture
-        # Data in
-        d.x, d.v, dt_prev, d.alive,
-        # Data out
-        d.fe, d.frames, d.e_int, d.e_strain, d.sig_vm, d.dt_e, d.dmg, d.eps0)
+def forces(m, d, dt_prev, team):
+    """Forces: the element kernel, fe (ne, 8, 3) at the current x, damage on the way (a job
+    for the team when its jobs are on, see :mod:`team`), then the Prony overstress if the
+    material has one. Returns (the elements' critical step s, inverted elements, first
+    inverted, hourglass energy J)."""
+    if team[0][ON] != 0:
+        dt_elem, n_inv, first_inv, e_hg = element_job(m, d, team, ELEMENTS, dt_prev, False)
+    else:
+        dt_elem, n_inv, first_inv, e_hg = element_forces(
+            # Model
+            m.X, m.conn, m.dndx, m.wdet, m.gamma, m.hg_scale, m.char_len, m.rho_e, m.params,
+            m.eps_f, m.elem_blocks, not m.has_cut,  # with a cut, Eq. 4 acts through the puncture
+            # Data in
+            d.x, d.v, dt_prev, d.alive,
+            # Data out
+            d.fe, d.frames, d.e_int, d.e_strain, d.sig_vm, d.dt_e, d.dmg, d.eps0)
     if m.prony_g.shape[0] > 0:
         dt_elem *= viscoelastic_forces(
             m.conn, m.g_mean, m.volume, m.prony_g, m.prony_tau, m.params[P_G0],
@@ -312,12 +319,58 @@ def assemble_beside_contact(m, d, t_load, t, sums, out):
     d.f_contact, f_ext and f_int are the assembly's). out (6,) scratch. Returns (num, den,
     w_old) of assemble and contact's three results."""
     for k in prange(2):
-        if k == 0:
-            out[0], out[1], out[2] = assemble(m, d, t_load, sums)
-        else:
-            hit, rigid, n_runs = contact(m, d, t)
-            out[3], out[4], out[5] = hit, rigid, n_runs
+        _assembly_or_contact(m, d, k, t_load, t, sums, out)
     return out[0], out[1], out[2], out[3] > 0.0, out[4] > 0.0, int(out[5])
+
+
+@njit(cache=True)
+def _assembly_or_contact(m, d, k, t_load, t, sums, out):
+    """Item k of the assembly beside the contact: 0 assemble (out[0:3]), 1 contact (out[3:6])."""
+    if k == 0:
+        out[0], out[1], out[2] = assemble(m, d, t_load, sums)
+    else:
+        hit, rigid, n_runs = contact(m, d, t)
+        out[3], out[4], out[5] = hit, rigid, n_runs
+
+
+#: the team's job kind of the assembly beside the contact (items 0 and 1, _assembly_or_contact)
+ASSEMBLY_CONTACT = 3
+
+
+@njit(cache=True)
+def _team_item(m, d, team, kind, i, sums):
+    """Item i of a team's job of any kind (see :mod:`team`)."""
+    if kind == ELEMENTS or kind == PROBE:
+        element_item(m, d, team, kind, i)
+    else:
+        args = team[2]
+        _assembly_or_contact(m, d, i, args[0], args[1], sums, team[1][0])
+
+
+@njit(cache=True)
+def assemble_and_contact(m, d, t_load, t, sums, out, beside, team):
+    """The assembly (at load time t_load s) and the contact (at t s), where beside (the model
+    has contact and serial nodal passes) side by side: as a job of two items for the team
+    when its jobs are on, else on two threads of their own; otherwise one after the other.
+    Returns (num, den, w_old, hit, rigid, n_runs) (see assemble, contact)."""
+    if beside and team[0][ON] != 0:
+        ctl, res, args = team
+        args[0], args[1] = t_load, t
+        job = post(ctl, ASSEMBLY_CONTACT, 2)
+        while True:
+            i = claim(ctl, job, True)
+            if i < 0:
+                break
+            _team_item(m, d, team, ASSEMBLY_CONTACT, i, sums)
+            finish(ctl)
+        wait_done(ctl, 2)
+        r = res[0]
+        return r[0], r[1], r[2], r[3] > 0.0, r[4] > 0.0, int(r[5])
+    if beside:
+        return assemble_beside_contact(m, d, t_load, t, sums, out)
+    num, den, w_ext_old = assemble(m, d, t_load, sums)
+    hit, rigid, n_runs = contact(m, d, t)
+    return num, den, w_ext_old, hit, rigid, n_runs
 
 
 @njit(cache=True)
@@ -427,19 +480,10 @@ def motion(m, d, c, t, dt, dt_prev, num, den, w_ext_old, e_hg, sums):
     return ke
 
 
-@njit(cache=True, nogil=True)  # the node's executor runs while a worker steps
-def advance(m, d, c):
-    """Advance the state d (:class:`bundles.State`) of model m (:class:`bundles.ModelArrays`)
-    to time c.t_end (s) or c.max_steps steps (c: :class:`bundles.Controls`).
-
-    c.dt_fixed > 0 asks for a fixed step, which must stay below the stable one; otherwise
-    dt = min(dt_max, safety * dt_crit). Returns (status, info): status OK, INVERTED (info =
-    element), DT_ABOVE_STABLE, NONFINITE or MAX_STEPS. Loads and prescribed displacements are
-    evaluated at min(t, hold_time): a quasi-static solve holds them while the clock runs on.
-    d.body_impulse (nb, 6) accumulates body_wrench * dt (N s, N m s): the wrench's time
-    integral, from which a caller takes the mean wrench over an interval (what a sampled load
-    cell reads).
-    """
+@njit(cache=True)
+def _steps(m, d, c, team):
+    """The step loop of :func:`advance` (its results), the parallel phases as the team's jobs
+    when team's jobs are on."""
     steps = 0
     nn = d.mass.shape[0]
     nblocks = (nn + NODE_BLOCK - 1) // NODE_BLOCK if nn >= NODAL_PARALLEL_MIN else 0
@@ -452,28 +496,109 @@ def advance(m, d, c):
         if steps >= c.max_steps:
             return MAX_STEPS, steps
         dt_prev = d.clock[CK_DT]
-        dt_elem, n_inv, first_inv, e_hg = forces(m, d, dt_prev)
+        dt_elem, n_inv, first_inv, e_hg = forces(m, d, dt_prev, team)
         if n_inv > 0:
             return INVERTED, first_inv
         n_deleted = failure(m, d)
         t = d.clock[CK_T]
         keep_damage(d, c.global_every, n_deleted)  # the contact may damage the cut elements
-        if beside:
-            num, den, w_ext_old, hit, rigid, n_runs = assemble_beside_contact(
-                m, d, min(t, c.hold_time), t, sums, out)
-        else:
-            num, den, w_ext_old = assemble(m, d, min(t, c.hold_time), sums)
-            hit, rigid, n_runs = contact(m, d, t)
+        num, den, w_ext_old, hit, rigid, n_runs = assemble_and_contact(
+            m, d, min(t, c.hold_time), t, sums, out, beside, team)
         add_contact_forces(m, d, rigid, n_runs)
         lam_inc = num / den if den > 0.0 else 0.0
         lam_e = 4.0 / (dt_elem * dt_elem)  # the element bound's frequency^2 (0: no element)
-        lam_hat = global_estimate(m, d, c.global_every, lam_e, stiffening, n_deleted, lam_inc)
+        lam_hat = global_estimate(m, d, c.global_every, lam_e, stiffening, n_deleted, lam_inc,
+                                  team)
         lam_c, lam_new = hold_contact(d, hit, lam_e)
         dt_crit, dt = stable_step(d, c, dt_elem, lam_e, lam_hat, lam_c, lam_new, t)
         if c.dt_fixed > dt_crit:
             return DT_ABOVE_STABLE, steps
         ke = motion(m, d, c, t, dt, dt_prev, num, den, w_ext_old, e_hg, sums)
         steps += 1
+        if team[0][FAULT] != 0:
+            return RAISED, steps
         if not (math.isfinite(ke) and math.isfinite(dt_crit)):
             return NONFINITE, steps
     return OK, steps
+
+
+@njit(cache=True)
+def _lead(m, d, c, team):
+    """The leader's part of the team's region: the step loop, then the helper is told to stop
+    (also when a kernel raised: status RAISED)."""
+    try:
+        status, info = _steps(m, d, c, team)
+    except Exception:  # noqa: BLE001 - the helper must be stopped whatever happened
+        status, info = RAISED, 0
+    atomic_store(team[0], STOP, 1)
+    return status, info
+
+
+@njit(cache=True)
+def _help(m, d, team):
+    """The helper's part: the items it claims of each job, until the leader stops. An item
+    that raises marks the team's FAULT (the leader then stops) and counts as done."""
+    ctl = team[0]
+    sums = np.zeros((0, _N_SUMS))  # the team runs serial nodal passes only
+    last = 0
+    while True:
+        w = next_job(ctl, last)
+        if w < 0:
+            return
+        last = w >> 32
+        kind = (w >> 16) & 255
+        while True:
+            i = claim(ctl, last, False)
+            if i < 0:
+                break
+            try:
+                _team_item(m, d, team, kind, i, sums)
+            except Exception:  # noqa: BLE001 - the leader must not wait for it
+                ctl[FAULT] = 1
+            finish(ctl)
+
+
+@njit(cache=True, parallel=True)
+def _team_region(m, d, c, team, out):
+    """One parallel region for a whole advance call: the first thread to arrive leads, the
+    other helps (:mod:`team`). out (2,) int64: advance's (status, info)."""
+    for k in prange(2):
+        if atomic_add(team[0], ROLE, 1) == 0:
+            status, info = _lead(m, d, c, team)
+            out[0], out[1] = status, info
+        else:
+            _help(m, d, team)
+
+
+@njit(cache=True)
+def uses_team(m, d, threads):
+    """Whether :func:`advance` on threads runs as a team (see there)."""
+    return (threads > 1 and d.mass.shape[0] < NODAL_PARALLEL_MIN and m.dndx.shape[1] == 1
+            and m.prony_g.shape[0] == 0)
+
+
+@njit(cache=True, nogil=True)  # the node's executor runs while a worker steps
+def advance(m, d, c, threads):
+    """Advance the state d (:class:`bundles.State`) of model m (:class:`bundles.ModelArrays`)
+    to time c.t_end (s) or c.max_steps steps (c: :class:`bundles.Controls`).
+
+    c.dt_fixed > 0 asks for a fixed step, which must stay below the stable one; otherwise
+    dt = min(dt_max, safety * dt_crit). Returns (status, info): status OK, INVERTED (info =
+    element), DT_ABOVE_STABLE, NONFINITE, MAX_STEPS or RAISED. Loads and prescribed
+    displacements are evaluated at min(t, hold_time): a quasi-static solve holds them while
+    the clock runs on. d.body_impulse (nb, 6) accumulates body_wrench * dt (N s, N m s): the
+    wrench's time integral, from which a caller takes the mean wrench over an interval (what a
+    sampled load cell reads).
+
+    threads: numba's threads for the call (numba.get_num_threads(), which a cached function
+    cannot ask). On more than one, a model of one-point elements without a Prony series and
+    with serial nodal passes runs the call in one parallel region, a team of two threads
+    (:mod:`team`); others open a region per parallel phase. Both give the same bits.
+    """
+    team = new_team()
+    if uses_team(m, d, threads):
+        team[0][ON] = 1
+        out = np.zeros(2, np.int64)
+        _team_region(m, d, c, team, out)
+        return out[0], out[1]
+    return _steps(m, d, c, team)
