@@ -39,6 +39,9 @@ from corneal_cut_sim.fe.viscoelastic import stiffening_bound, viscoelastic_force
 #: 8.3 serial, 7.3 blocked.
 NODE_BLOCK = 512
 NODAL_PARALLEL_MIN = 8192
+#: the serial motion pass runs over this many parts of consecutive nodes, their sums kept
+#: apart and added in part order: a team takes one part on each thread, with the same bits
+MOTION_PARTS = 2
 #: sums per block: (num, den, w) of the gather; (m v^2, the bcs' damping, w, ke, the bcs'
 #: work) of the motion
 _N_SUMS = 5
@@ -163,14 +166,33 @@ def _gather_blocks(fe, node_ptr, node_slot, mass, dx_prev, f_int, f_nodal, lam, 
 
 
 @njit(cache=True)
-def _move_serial(X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_int, dt, dt_avg, alpha, c1,
-                 c2, x, v, v_old, dx_prev, react):
-    """_move_node over all nodes in order. Returns (pv, pbc, w, ke, wbc)."""
+def _move_part(k, X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_int, dt, dt_avg, alpha, c1,
+               c2, x, v, v_old, dx_prev, react):
+    """_move_node over part k of MOTION_PARTS of the nodes, in order. Returns its (pv, pbc, w,
+    ke, wbc)."""
+    nn = mass.shape[0]
     pv = pbc = w = ke = wbc = 0.0
-    for n in range(mass.shape[0]):
+    for n in range(k * nn // MOTION_PARTS, (k + 1) * nn // MOTION_PARTS):
         pv, pbc, w, ke, wbc = _move_node(n, X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_int,
                                          dt, dt_avg, alpha, c1, c2, x, v, v_old, dx_prev, react,
                                          pv, pbc, w, ke, wbc)
+    return pv, pbc, w, ke, wbc
+
+
+@njit(cache=True)
+def _move_serial(X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_int, dt, dt_avg, alpha, c1,
+                 c2, x, v, v_old, dx_prev, react):
+    """_move_part over the parts in order, their sums added in part order. Returns (pv, pbc,
+    w, ke, wbc)."""
+    pv = pbc = w = ke = wbc = 0.0
+    for k in range(MOTION_PARTS):
+        a, b, c, e, f = _move_part(k, X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_int, dt,
+                                   dt_avg, alpha, c1, c2, x, v, v_old, dx_prev, react)
+        pv += a
+        pbc += b
+        w += c
+        ke += e
+        wbc += f
     return pv, pbc, w, ke, wbc
 
 
@@ -333,18 +355,40 @@ def _assembly_or_contact(m, d, k, t_load, t, sums, out):
         out[3], out[4], out[5] = hit, rigid, n_runs
 
 
-#: the team's job kind of the assembly beside the contact (items 0 and 1, _assembly_or_contact)
+#: the team's job kinds of the stepper: the assembly beside the contact (items 0 and 1,
+#: _assembly_or_contact), the motion's parts (MOTION_PARTS items, _move_part)
 ASSEMBLY_CONTACT = 3
+MOTION = 4
 
 
 @njit(cache=True)
-def _team_item(m, d, team, kind, i, sums):
-    """Item i of a team's job of any kind (see :mod:`team`)."""
+def _team_item(m, d, team, kind, i):
+    """Item i of a team's job of any kind (see :mod:`team`), its results into the team's
+    res[i] (res[0] for the assembly beside the contact); the job's scalars in args."""
+    ctl, res, args = team
     if kind == ELEMENTS or kind == PROBE:
         element_item(m, d, team, kind, i)
+    elif kind == ASSEMBLY_CONTACT:
+        _assembly_or_contact(m, d, i, args[0], args[1], res[:0], res[0])  # serial passes
     else:
-        args = team[2]
-        _assembly_or_contact(m, d, i, args[0], args[1], sums, team[1][0])
+        res[i, 0], res[i, 1], res[i, 2], res[i, 3], res[i, 4] = _move_part(
+            i, m.X, m.bc_ptr, m.bc_dofs, m.bc_vals, args[0], d.mass, d.f_ext, d.f_int, args[1],
+            args[2], args[3], args[4], args[5], d.x, d.v, d.v_old, d.dx_prev, d.react)
+
+
+@njit(cache=True)
+def _run_job(m, d, team, kind, n_items):
+    """The leader posts a job of the stepper's, works on it from the front and waits until
+    it is done (the job's scalars written before)."""
+    ctl = team[0]
+    job = post(ctl, kind, n_items)
+    while True:
+        i = claim(ctl, job, True)
+        if i < 0:
+            break
+        _team_item(m, d, team, kind, i)
+        finish(ctl)
+    wait_done(ctl, n_items)
 
 
 @njit(cache=True)
@@ -356,14 +400,7 @@ def assemble_and_contact(m, d, t_load, t, sums, out, beside, team):
     if beside and team[0][ON] != 0:
         ctl, res, args = team
         args[0], args[1] = t_load, t
-        job = post(ctl, ASSEMBLY_CONTACT, 2)
-        while True:
-            i = claim(ctl, job, True)
-            if i < 0:
-                break
-            _team_item(m, d, team, ASSEMBLY_CONTACT, i, sums)
-            finish(ctl)
-        wait_done(ctl, 2)
+        _run_job(m, d, team, ASSEMBLY_CONTACT, 2)
         r = res[0]
         return r[0], r[1], r[2], r[3] > 0.0, r[4] > 0.0, int(r[5])
     if beside:
@@ -438,7 +475,7 @@ def stable_step(d, c, dt_elem, lam_e, lam_hat, lam_c, lam_new, t):
 
 
 @njit(cache=True)
-def motion(m, d, c, t, dt, dt_prev, num, den, w_ext_old, e_hg, sums):
+def motion(m, d, c, t, dt, dt_prev, num, den, w_ext_old, e_hg, sums, team):
     """Integration, boundary conditions and bookkeeping of the step from t (s) over dt (s),
     one pass over the nodes (_move_node): the damping alpha (fixed, or Underwood's adaptive
     dynamic relaxation from the Rayleigh quotient num / den of the last increment, see
@@ -446,7 +483,8 @@ def motion(m, d, c, t, dt, dt_prev, num, den, w_ext_old, e_hg, sums):
     exactly on their targets at t + dt and their reactions, x^{n+1} = x^n + dt v^{n+1/2}; the
     energies (kinetic at step n, damping, hourglass e_hg J, the external work of the last step,
     trapezoidal like the element work in e_int, from w_ext_old J, the work term of the loads it
-    started with), the bodies' impulse and the clock. Returns the kinetic energy (J)."""
+    started with), the bodies' impulse and the clock. With the team's jobs on, the serial
+    pass's parts are a job. Returns the kinetic energy (J)."""
     dt_avg = dt if dt_prev == 0.0 else 0.5 * (dt + dt_prev)
     alpha = c.damping
     if c.adaptive_dr:
@@ -462,6 +500,17 @@ def motion(m, d, c, t, dt, dt_prev, num, den, w_ext_old, e_hg, sums):
         pv, pbc, w_ext_new, ke, wbc = _move_blocks(
             m.X, m.bc_ptr, m.bc_dofs, m.bc_vals, amp, d.mass, d.f_ext, d.f_int, dt, dt_avg,
             alpha, c1, c2, d.x, d.v, d.v_old, d.dx_prev, d.react, sums)
+    elif team[0][ON] != 0:
+        ctl, res, args = team
+        args[0], args[1], args[2], args[3], args[4], args[5] = amp, dt, dt_avg, alpha, c1, c2
+        _run_job(m, d, team, MOTION, MOTION_PARTS)
+        pv = pbc = w_ext_new = ke = wbc = 0.0
+        for k in range(MOTION_PARTS):
+            pv += res[k, 0]
+            pbc += res[k, 1]
+            w_ext_new += res[k, 2]
+            ke += res[k, 3]
+            wbc += res[k, 4]
     else:
         pv, pbc, w_ext_new, ke, wbc = _move_serial(
             m.X, m.bc_ptr, m.bc_dofs, m.bc_vals, amp, d.mass, d.f_ext, d.f_int, dt, dt_avg,
@@ -513,7 +562,7 @@ def _steps(m, d, c, team):
         dt_crit, dt = stable_step(d, c, dt_elem, lam_e, lam_hat, lam_c, lam_new, t)
         if c.dt_fixed > dt_crit:
             return DT_ABOVE_STABLE, steps
-        ke = motion(m, d, c, t, dt, dt_prev, num, den, w_ext_old, e_hg, sums)
+        ke = motion(m, d, c, t, dt, dt_prev, num, den, w_ext_old, e_hg, sums, team)
         steps += 1
         if team[0][FAULT] != 0:
             return RAISED, steps
@@ -539,7 +588,6 @@ def _help(m, d, team):
     """The helper's part: the items it claims of each job, until the leader stops. An item
     that raises marks the team's FAULT (the leader then stops) and counts as done."""
     ctl = team[0]
-    sums = np.zeros((0, _N_SUMS))  # the team runs serial nodal passes only
     last = 0
     while True:
         w = next_job(ctl, last)
@@ -552,7 +600,7 @@ def _help(m, d, team):
             if i < 0:
                 break
             try:
-                _team_item(m, d, team, kind, i, sums)
+                _team_item(m, d, team, kind, i)
             except Exception:  # noqa: BLE001 - the leader must not wait for it
                 ctl[FAULT] = 1
             finish(ctl)
