@@ -1,6 +1,7 @@
 """The contact runs beside the assembly, one on each of two threads (stepper.advance on models
-with serial nodal passes): a cut through a plate gives the same bits as the step's phases run
-one after another, and the contact forces all reach f_ext."""
+with serial nodal passes: a job of a team, or a region of its own: test_fe_team.py): a cut
+through a plate gives the same bits as the step's phases run one after another, and the
+contact forces all reach f_ext."""
 import math
 
 import numpy as np
@@ -36,7 +37,7 @@ def _sequential(m, d, c):
                                   team)
         lam_c, lam_new = S.hold_contact(d, hit, lam_e)
         dt_crit, dt = S.stable_step(d, c, dt_elem, lam_e, lam_hat, lam_c, lam_new, t)
-        S.motion(m, d, c, t, dt, dt_prev, num, den, w_ext_old, e_hg, sums)
+        S.motion(m, d, c, t, dt, dt_prev, num, den, w_ext_old, e_hg, sums, team)
     return OK
 
 
