@@ -39,8 +39,8 @@ from corneal_cut_sim.fe.viscoelastic import stiffening_bound, viscoelastic_force
 #: 8.3 serial, 7.3 blocked.
 NODE_BLOCK = 512
 NODAL_PARALLEL_MIN = 8192
-#: the serial motion pass runs over this many parts of consecutive nodes, their sums kept
-#: apart and added in part order: a team takes one part on each thread, with the same bits
+#: the serial motion pass runs over two halves of the nodes, their sums kept apart and added
+#: in order: a team takes one half on each thread, with the same bits
 MOTION_PARTS = 2
 #: sums per block: (num, den, w) of the gather; (m v^2, the bcs' damping, w, ke, the bcs'
 #: work) of the motion
@@ -168,11 +168,11 @@ def _gather_blocks(fe, node_ptr, node_slot, mass, dx_prev, f_int, f_nodal, lam, 
 @njit(cache=True)
 def _move_part(k, X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_int, dt, dt_avg, alpha, c1,
                c2, x, v, v_old, dx_prev, react):
-    """_move_node over part k of MOTION_PARTS of the nodes, in order. Returns its (pv, pbc, w,
-    ke, wbc)."""
+    """_move_node over half k (0, 1) of the nodes, in order (a team's item). Returns its (pv,
+    pbc, w, ke, wbc)."""
     nn = mass.shape[0]
     pv = pbc = w = ke = wbc = 0.0
-    for n in range(k * nn // MOTION_PARTS, (k + 1) * nn // MOTION_PARTS):
+    for n in range(k * (nn // 2), nn if k else nn // 2):
         pv, pbc, w, ke, wbc = _move_node(n, X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_int,
                                          dt, dt_avg, alpha, c1, c2, x, v, v_old, dx_prev, react,
                                          pv, pbc, w, ke, wbc)
@@ -182,18 +182,21 @@ def _move_part(k, X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_int, dt, dt_a
 @njit(cache=True)
 def _move_serial(X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_int, dt, dt_avg, alpha, c1,
                  c2, x, v, v_old, dx_prev, react):
-    """_move_part over the parts in order, their sums added in part order. Returns (pv, pbc,
-    w, ke, wbc)."""
+    """_move_node over all nodes in order, the sums of the two halves (_move_part) kept apart
+    and added in order as a team adds them. Returns (pv, pbc, w, ke, wbc). One loop from node
+    0: two loops, the second from a computed start, ran the pass 1.2x slower."""
+    nn = mass.shape[0]
+    half = nn // 2
+    s0 = s1 = s2 = s3 = s4 = 0.0
     pv = pbc = w = ke = wbc = 0.0
-    for k in range(MOTION_PARTS):
-        a, b, c, e, f = _move_part(k, X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_int, dt,
-                                   dt_avg, alpha, c1, c2, x, v, v_old, dx_prev, react)
-        pv += a
-        pbc += b
-        w += c
-        ke += e
-        wbc += f
-    return pv, pbc, w, ke, wbc
+    for n in range(nn):
+        if n == half:
+            s0, s1, s2, s3, s4 = pv, pbc, w, ke, wbc
+            pv = pbc = w = ke = wbc = 0.0
+        pv, pbc, w, ke, wbc = _move_node(n, X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_int,
+                                         dt, dt_avg, alpha, c1, c2, x, v, v_old, dx_prev, react,
+                                         pv, pbc, w, ke, wbc)
+    return (0.0 + s0) + pv, (0.0 + s1) + pbc, (0.0 + s2) + w, (0.0 + s3) + ke, (0.0 + s4) + wbc
 
 
 @njit(cache=True, parallel=True)
