@@ -8,7 +8,9 @@ points and their cutting; on a model with contact and serial nodal passes it run
 assembly, one on each of two threads) -> the global stable-step estimate -> stable step
 (dt^{n+1/2} from the current tangent stiffness) -> motion (velocity with mass-proportional
 damping alpha, fixed or adaptive dynamic relaxation by Underwood's Rayleigh quotient;
-prescribed dofs and reactions; energies and x^{n+1} = x^n + dt v^{n+1/2}).
+prescribed dofs and reactions; energies and x^{n+1} = x^n + dt v^{n+1/2}). On more than one
+thread a model of one-point elements runs the whole call in one parallel region, a team of two
+threads whose parallel phases are jobs (:mod:`team`, :func:`advance`).
 """
 import math
 
