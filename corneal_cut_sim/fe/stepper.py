@@ -41,9 +41,6 @@ from corneal_cut_sim.fe.viscoelastic import stiffening_bound, viscoelastic_force
 #: 8.3 serial, 7.3 blocked.
 NODE_BLOCK = 512
 NODAL_PARALLEL_MIN = 8192
-#: the serial motion pass runs over two halves of the nodes, their sums kept apart and added
-#: in order: a team takes one half on each thread, with the same bits
-MOTION_PARTS = 2
 #: sums per block: (num, den, w) of the gather; (m v^2, the bcs' damping, w, ke, the bcs'
 #: work) of the motion
 _N_SUMS = 5
@@ -269,13 +266,21 @@ def assemble(m, d, t_load, sums):
     Returns (num, den): the Rayleigh quotient's terms of the last increment (dx . (f_int -
     the last f_int) N m, dx . M dx kg m^2), and the work term f_ext . dx_prev (J) of the
     loads replaced."""
+    if sums.shape[0] == 0:
+        return _assemble_serial(m, d, t_load)
     lam = interp(t_load, m.load_t, m.load_v)
-    if sums.shape[0] > 0:
-        num, den, w_old = _gather_blocks(d.fe, m.node_ptr, m.node_slot, d.mass, d.dx_prev,
-                                         d.f_int, m.f_nodal, lam, d.f_ext, sums)
-    else:
-        num, den, w_old = _gather_serial(d.fe, m.node_ptr, m.node_slot, d.mass, d.dx_prev,
-                                         d.f_int, m.f_nodal, lam, d.f_ext)
+    num, den, w_old = _gather_blocks(d.fe, m.node_ptr, m.node_slot, d.mass, d.dx_prev, d.f_int,
+                                     m.f_nodal, lam, d.f_ext, sums)
+    add_follower_pressure(d.x, m.facets, m.facet_elem, m.facet_p, lam, d.alive, d.f_ext)
+    return num, den, w_old
+
+
+@njit(cache=True)
+def _assemble_serial(m, d, t_load):
+    """assemble with the serial pass (the side-by-side item's)."""
+    lam = interp(t_load, m.load_t, m.load_v)
+    num, den, w_old = _gather_serial(d.fe, m.node_ptr, m.node_slot, d.mass, d.dx_prev, d.f_int,
+                                     m.f_nodal, lam, d.f_ext)
     add_follower_pressure(d.x, m.facets, m.facet_elem, m.facet_p, lam, d.alive, d.f_ext)
     return num, den, w_old
 
@@ -340,28 +345,28 @@ def add_contact_forces(m, d, rigid, n_runs):
 
 
 @njit(cache=True, parallel=True)
-def assemble_beside_contact(m, d, t_load, t, sums, out):
-    """assemble (its serial pass: sums empty) and contact at time t (s) side by side, one on
-    each of two threads: neither writes an array the other touches (the contact forces go to
-    d.f_contact, f_ext and f_int are the assembly's). out (6,) scratch. Returns (num, den,
-    w_old) of assemble and contact's three results."""
+def assemble_beside_contact(m, d, t_load, t, out):
+    """_assemble_serial and contact at time t (s) side by side, one on each of two threads:
+    neither writes an array the other touches (the contact forces go to d.f_contact, f_ext
+    and f_int are the assembly's). out (6,) scratch. Returns (num, den, w_old) of the
+    assembly and contact's three results."""
     for k in prange(2):
-        _assembly_or_contact(m, d, k, t_load, t, sums, out)
+        _assembly_or_contact(m, d, k, t_load, t, out)
     return out[0], out[1], out[2], out[3] > 0.0, out[4] > 0.0, int(out[5])
 
 
 @njit(cache=True)
-def _assembly_or_contact(m, d, k, t_load, t, sums, out):
+def _assembly_or_contact(m, d, k, t_load, t, out):
     """Item k of the assembly beside the contact: 0 assemble (out[0:3]), 1 contact (out[3:6])."""
     if k == 0:
-        out[0], out[1], out[2] = assemble(m, d, t_load, sums)
+        out[0], out[1], out[2] = _assemble_serial(m, d, t_load)
     else:
         hit, rigid, n_runs = contact(m, d, t)
         out[3], out[4], out[5] = hit, rigid, n_runs
 
 
 #: the team's job kinds of the stepper: the assembly beside the contact (items 0 and 1,
-#: _assembly_or_contact), the motion's parts (MOTION_PARTS items, _move_part)
+#: _assembly_or_contact), the motion's two halves (_move_part)
 ASSEMBLY_CONTACT = 3
 MOTION = 4
 
@@ -374,7 +379,7 @@ def _team_item(m, d, team, kind, i):
     if kind == ELEMENTS or kind == PROBE:
         element_item(m, d, team, kind, i)
     elif kind == ASSEMBLY_CONTACT:
-        _assembly_or_contact(m, d, i, args[0], args[1], res[:0], res[0])  # serial passes
+        _assembly_or_contact(m, d, i, args[0], args[1], res[0])
     else:
         res[i, 0], res[i, 1], res[i, 2], res[i, 3], res[i, 4] = _move_part(
             i, m.X, m.bc_ptr, m.bc_dofs, m.bc_vals, args[0], d.mass, d.f_ext, d.f_int, args[1],
@@ -409,7 +414,7 @@ def assemble_and_contact(m, d, t_load, t, sums, out, beside, team):
         r = res[0]
         return r[0], r[1], r[2], r[3] > 0.0, r[4] > 0.0, int(r[5])
     if beside:
-        return assemble_beside_contact(m, d, t_load, t, sums, out)
+        return assemble_beside_contact(m, d, t_load, t, out)
     num, den, w_ext_old = assemble(m, d, t_load, sums)
     hit, rigid, n_runs = contact(m, d, t)
     return num, den, w_ext_old, hit, rigid, n_runs
@@ -508,9 +513,9 @@ def motion(m, d, c, t, dt, dt_prev, num, den, w_ext_old, e_hg, sums, team):
     elif team[0][ON] != 0:
         ctl, res, args = team
         args[0], args[1], args[2], args[3], args[4], args[5] = amp, dt, dt_avg, alpha, c1, c2
-        _run_job(m, d, team, MOTION, MOTION_PARTS)
+        _run_job(m, d, team, MOTION, 2)  # the two halves of _move_part
         pv = pbc = w_ext_new = ke = wbc = 0.0
-        for k in range(MOTION_PARTS):
+        for k in range(2):
             pv += res[k, 0]
             pbc += res[k, 1]
             w_ext_new += res[k, 2]

@@ -45,14 +45,19 @@ PROBE = 2
 SPIN_POLLS = 2000
 
 
+def _item_pointer(context, builder, signature, args):
+    """The pointer to arr[i] of an intrinsic's first two arguments (arr, i)."""
+    ary = context.make_array(signature.args[0])(context, builder, args[0])
+    return cgutils.get_item_pointer(context, builder, signature.args[0], ary, [args[1]])
+
+
 @intrinsic
 def atomic_load(typingctx, arr, i):
     """arr[i] (int64), read with acquire order."""
     sig = types.int64(arr, i)
 
     def codegen(context, builder, signature, args):
-        ary = context.make_array(signature.args[0])(context, builder, args[0])
-        ptr = cgutils.get_item_pointer(context, builder, signature.args[0], ary, [args[1]])
+        ptr = _item_pointer(context, builder, signature, args)
         return builder.load_atomic(ptr, "acquire", 8)
     return sig, codegen
 
@@ -63,8 +68,7 @@ def atomic_store(typingctx, arr, i, val):
     sig = types.void(arr, i, val)
 
     def codegen(context, builder, signature, args):
-        ary = context.make_array(signature.args[0])(context, builder, args[0])
-        ptr = cgutils.get_item_pointer(context, builder, signature.args[0], ary, [args[1]])
+        ptr = _item_pointer(context, builder, signature, args)
         builder.store_atomic(args[2], ptr, "release", 8)
         return context.get_dummy_value()
     return sig, codegen
@@ -76,8 +80,7 @@ def atomic_add(typingctx, arr, i, val):
     sig = types.int64(arr, i, val)
 
     def codegen(context, builder, signature, args):
-        ary = context.make_array(signature.args[0])(context, builder, args[0])
-        ptr = cgutils.get_item_pointer(context, builder, signature.args[0], ary, [args[1]])
+        ptr = _item_pointer(context, builder, signature, args)
         return builder.atomic_rmw("add", ptr, args[2], "seq_cst")
     return sig, codegen
 
@@ -88,8 +91,7 @@ def compare_swap(typingctx, arr, i, old, new):
     sig = types.boolean(arr, i, old, new)
 
     def codegen(context, builder, signature, args):
-        ary = context.make_array(signature.args[0])(context, builder, args[0])
-        ptr = cgutils.get_item_pointer(context, builder, signature.args[0], ary, [args[1]])
+        ptr = _item_pointer(context, builder, signature, args)
         pair = builder.cmpxchg(ptr, args[2], args[3], "seq_cst", "seq_cst")
         return builder.extract_value(pair, 1)
     return sig, codegen
