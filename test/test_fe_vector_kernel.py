@@ -204,6 +204,27 @@ def _lanes_math(v):
     return out
 
 
+@njit
+def _fma_all(a, b, c):
+    out = np.empty_like(a)
+    for i in range(a.size):
+        out[i] = lanes.fma(a[i], b[i], c[i])
+    return out
+
+
+def test_fma_rounds_once():
+    """lanes.fma is a b + c rounded once: the exact product-sum (fractions) rounded to the
+    nearest float, on triples where a b + c rounded twice differs from it."""
+    from fractions import Fraction
+    rng = np.random.default_rng(11)
+    a, b = rng.uniform(-2, 2, 4000), rng.uniform(-2, 2, 4000)
+    c = -a * b * (1.0 + rng.uniform(-1e-8, 1e-8, 4000))  # cancellation: the product's low bits
+    got = _fma_all(a, b, c)
+    want = np.array([float(Fraction(x) * Fraction(y) + Fraction(z)) for x, y, z in zip(a, b, c)])
+    np.testing.assert_array_equal(got, want)
+    assert np.count_nonzero(got != a * b + c) > 1000  # fused, not a product then a sum
+
+
 @pytest.mark.parametrize("kind", ["log", "log3", "exp"])
 def test_polynomial_exp_log_within_two_ulp(kind):
     rng = np.random.default_rng(7)

@@ -10,6 +10,8 @@ import math
 
 from numba import njit
 
+from corneal_cut_sim.fe.lanes import dot3, fma
+
 
 #: sweeps at most (a warm start converges in 1-2, a cold one in 4-6)
 MAX_SWEEPS = 12
@@ -27,7 +29,7 @@ def rotate(app, aqq, apq, arp, arq, vp0, vp1, vp2, vq0, vq1, vq2):
     that small are zero to the precision).
     """
     d = aqq - app
-    rho = math.sqrt(d * d + 4.0 * apq * apq)
+    rho = math.sqrt(fma(d, d, 4.0 * apq * apq))
     big = abs(d) + rho
     rot = abs(apq) > 1e-100 * (abs(app) + abs(aqq))
     z = 1.0 / math.sqrt(2.0 * rho * big if rot else 1.0)
@@ -35,9 +37,10 @@ def rotate(app, aqq, apq, arp, arq, vp0, vp1, vp2, vq0, vq1, vq2):
     s = (2.0 * apq if d >= 0.0 else -2.0 * apq) * z
     s = s if rot else 0.0
     t = 2.0 * rho * z * s
-    return (app - t * apq, aqq + t * apq, 0.0, c * arp - s * arq, s * arp + c * arq,
-            c * vp0 - s * vq0, c * vp1 - s * vq1, c * vp2 - s * vq2,
-            s * vp0 + c * vq0, s * vp1 + c * vq1, s * vp2 + c * vq2)
+    ns = -s
+    return (fma(-t, apq, app), fma(t, apq, aqq), 0.0, fma(c, arp, ns * arq), fma(s, arp, c * arq),
+            fma(c, vp0, ns * vq0), fma(c, vp1, ns * vq1), fma(c, vp2, ns * vq2),
+            fma(s, vp0, c * vq0), fma(s, vp1, c * vq1), fma(s, vp2, c * vq2))
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -62,18 +65,18 @@ def converged(b00, b11, b22, b01, b02, b12):
 def rotated(a00, a01, a02, a11, a12, a22, v00, v10, v20, v01, v11, v21, v02, v12, v22):
     """B = V^T A V of a symmetric A and a 3x3 V (columns v.k); returns (b00, b11, b22, b01,
     b02, b12)."""
-    m00 = a00 * v00 + a01 * v10 + a02 * v20
-    m10 = a01 * v00 + a11 * v10 + a12 * v20
-    m20 = a02 * v00 + a12 * v10 + a22 * v20
-    m01 = a00 * v01 + a01 * v11 + a02 * v21
-    m11 = a01 * v01 + a11 * v11 + a12 * v21
-    m21 = a02 * v01 + a12 * v11 + a22 * v21
-    m02 = a00 * v02 + a01 * v12 + a02 * v22
-    m12 = a01 * v02 + a11 * v12 + a12 * v22
-    m22 = a02 * v02 + a12 * v12 + a22 * v22
-    return (v00 * m00 + v10 * m10 + v20 * m20, v01 * m01 + v11 * m11 + v21 * m21,
-            v02 * m02 + v12 * m12 + v22 * m22, v00 * m01 + v10 * m11 + v20 * m21,
-            v00 * m02 + v10 * m12 + v20 * m22, v01 * m02 + v11 * m12 + v21 * m22)
+    m00 = dot3(a00, a01, a02, v00, v10, v20)
+    m10 = dot3(a01, a11, a12, v00, v10, v20)
+    m20 = dot3(a02, a12, a22, v00, v10, v20)
+    m01 = dot3(a00, a01, a02, v01, v11, v21)
+    m11 = dot3(a01, a11, a12, v01, v11, v21)
+    m21 = dot3(a02, a12, a22, v01, v11, v21)
+    m02 = dot3(a00, a01, a02, v02, v12, v22)
+    m12 = dot3(a01, a11, a12, v02, v12, v22)
+    m22 = dot3(a02, a12, a22, v02, v12, v22)
+    return (dot3(v00, v10, v20, m00, m10, m20), dot3(v01, v11, v21, m01, m11, m21),
+            dot3(v02, v12, v22, m02, m12, m22), dot3(v00, v10, v20, m01, m11, m21),
+            dot3(v00, v10, v20, m02, m12, m22), dot3(v01, v11, v21, m02, m12, m22))
 
 
 @njit(cache=True)

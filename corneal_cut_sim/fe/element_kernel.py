@@ -15,7 +15,8 @@ the whole block until every lane has converged, then the material
 with the work of the old and new forces. The blocks run as ``_RUNS`` runs in parallel, each run
 one call (numba counts the references of a call's arrays: atomics shared by the threads). A
 block's results depend on its elements only and the runs' hourglass energies add in run order,
-so any thread partition gives the same bits. No fast-math flags (see :mod:`lanes`). Full
+so any thread partition gives the same bits. No fast-math flags; the multiply-adds are explicit
+FMAs (see :mod:`lanes`). Full
 integration (nq == 8) runs element by element through :func:`material.hencky_stress`, the same
 material.
 """
@@ -28,7 +29,7 @@ from numba import carray, njit, prange
 from corneal_cut_sim.fe.eig3 import MAX_SWEEPS, converged, rotated, sweep
 from corneal_cut_sim.fe.errors import FEInputError
 from corneal_cut_sim.fe.hex8 import HOURGLASS_BASE, deformation_gradient
-from corneal_cut_sim.fe.lanes import LANES, row_f64, scalar_index, stack_f64
+from corneal_cut_sim.fe.lanes import LANES, dot3, fma, row_f64, scalar_index, stack_f64
 from corneal_cut_sim.fe.material import P_FAIL, hencky_stress, principal_response, \
     right_cauchy_green
 
@@ -135,8 +136,9 @@ def _node_sums(a, l, s, kb, hb, d, hu):
     u0, u1, u2 = s[_U + 3 * a, l], s[_U + 3 * a + 1, l], s[_U + 3 * a + 2, l]
     g0, g1, g2 = kb[_KG + 3 * a, l], kb[_KG + 3 * a + 1, l], kb[_KG + 3 * a + 2, l]
     h0, h1, h2, h3 = hb
-    return ((d[0] + u0 * g0, d[1] + u0 * g1, d[2] + u0 * g2, d[3] + u1 * g0, d[4] + u1 * g1,
-             d[5] + u1 * g2, d[6] + u2 * g0, d[7] + u2 * g1, d[8] + u2 * g2),
+    return ((fma(u0, g0, d[0]), fma(u0, g1, d[1]), fma(u0, g2, d[2]), fma(u1, g0, d[3]),
+             fma(u1, g1, d[4]), fma(u1, g2, d[5]), fma(u2, g0, d[6]), fma(u2, g1, d[7]),
+             fma(u2, g2, d[8])),
             (hu[0] + h0 * u0, hu[1] + h0 * u1, hu[2] + h0 * u2, hu[3] + h1 * u0,
              hu[4] + h1 * u1, hu[5] + h1 * u2, hu[6] + h2 * u0, hu[7] + h2 * u1,
              hu[8] + h2 * u2, hu[9] + h3 * u0, hu[10] + h3 * u1, hu[11] + h3 * u2))
@@ -149,12 +151,12 @@ def _node_force(a, l, s, kb, hb, p, r):
     r (12,) at 3 m + i)."""
     g0, g1, g2 = kb[_KG + 3 * a, l], kb[_KG + 3 * a + 1, l], kb[_KG + 3 * a + 2, l]
     h0, h1, h2, h3 = hb
-    s[_FE + 3 * a, l] = (p[0] * g0 + p[1] * g1 + p[2] * g2
-                         + (h0 * r[0] + h1 * r[3] + h2 * r[6] + h3 * r[9]))
-    s[_FE + 3 * a + 1, l] = (p[3] * g0 + p[4] * g1 + p[5] * g2
-                             + (h0 * r[1] + h1 * r[4] + h2 * r[7] + h3 * r[10]))
-    s[_FE + 3 * a + 2, l] = (p[6] * g0 + p[7] * g1 + p[8] * g2
-                             + (h0 * r[2] + h1 * r[5] + h2 * r[8] + h3 * r[11]))
+    s[_FE + 3 * a, l] = fma(p[0], g0, fma(p[1], g1, fma(
+        p[2], g2, h0 * r[0] + h1 * r[3] + h2 * r[6] + h3 * r[9])))
+    s[_FE + 3 * a + 1, l] = fma(p[3], g0, fma(p[4], g1, fma(
+        p[5], g2, h0 * r[1] + h1 * r[4] + h2 * r[7] + h3 * r[10])))
+    s[_FE + 3 * a + 2, l] = fma(p[6], g0, fma(p[7], g1, fma(
+        p[8], g2, h0 * r[2] + h1 * r[5] + h2 * r[8] + h3 * r[11])))
 
 
 @njit(cache=True, error_model="numpy")
@@ -207,9 +209,9 @@ def _blocks(b0, b1, X, conn, blocks, params, eps_f, fail_stress, x, v, dt_prev, 
             f20, f21, f22 = d20, d21, 1.0 + d22
             for m in range(4):
                 c0, c1, c2 = kb[_KC + 3 * m, l], kb[_KC + 3 * m + 1, l], kb[_KC + 3 * m + 2, l]
-                s[_Q + 3 * m, l] = 0.125 * (hu[3 * m] - (d00 * c0 + d01 * c1 + d02 * c2))
-                s[_Q + 3 * m + 1, l] = 0.125 * (hu[3 * m + 1] - (d10 * c0 + d11 * c1 + d12 * c2))
-                s[_Q + 3 * m + 2, l] = 0.125 * (hu[3 * m + 2] - (d20 * c0 + d21 * c1 + d22 * c2))
+                s[_Q + 3 * m, l] = 0.125 * (hu[3 * m] - dot3(d00, d01, d02, c0, c1, c2))
+                s[_Q + 3 * m + 1, l] = 0.125 * (hu[3 * m + 1] - dot3(d10, d11, d12, c0, c1, c2))
+                s[_Q + 3 * m + 2, l] = 0.125 * (hu[3 * m + 2] - dot3(d20, d21, d22, c0, c1, c2))
             s[_F, l], s[_F + 1, l], s[_F + 2, l] = f00, f01, f02
             s[_F + 3, l], s[_F + 4, l], s[_F + 5, l] = f10, f11, f12
             s[_F + 6, l], s[_F + 7, l], s[_F + 8, l] = f20, f21, f22
@@ -255,15 +257,15 @@ def _blocks(b0, b1, X, conn, blocks, params, eps_f, fail_stress, x, v, dt_prev, 
             f00, f01, f02 = s[_F, l], s[_F + 1, l], s[_F + 2, l]
             f10, f11, f12 = s[_F + 3, l], s[_F + 4, l], s[_F + 5, l]
             f20, f21, f22 = s[_F + 6, l], s[_F + 7, l], s[_F + 8, l]
-            s[_P + 0, l] = (f00 * S00 + f01 * S01 + f02 * S02) * wq
-            s[_P + 1, l] = (f00 * S01 + f01 * S11 + f02 * S12) * wq
-            s[_P + 2, l] = (f00 * S02 + f01 * S12 + f02 * S22) * wq
-            s[_P + 3, l] = (f10 * S00 + f11 * S01 + f12 * S02) * wq
-            s[_P + 4, l] = (f10 * S01 + f11 * S11 + f12 * S12) * wq
-            s[_P + 5, l] = (f10 * S02 + f11 * S12 + f12 * S22) * wq
-            s[_P + 6, l] = (f20 * S00 + f21 * S01 + f22 * S02) * wq
-            s[_P + 7, l] = (f20 * S01 + f21 * S11 + f22 * S12) * wq
-            s[_P + 8, l] = (f20 * S02 + f21 * S12 + f22 * S22) * wq
+            s[_P + 0, l] = dot3(f00, f01, f02, S00, S01, S02) * wq
+            s[_P + 1, l] = dot3(f00, f01, f02, S01, S11, S12) * wq
+            s[_P + 2, l] = dot3(f00, f01, f02, S02, S12, S22) * wq
+            s[_P + 3, l] = dot3(f10, f11, f12, S00, S01, S02) * wq
+            s[_P + 4, l] = dot3(f10, f11, f12, S01, S11, S12) * wq
+            s[_P + 5, l] = dot3(f10, f11, f12, S02, S12, S22) * wq
+            s[_P + 6, l] = dot3(f20, f21, f22, S00, S01, S02) * wq
+            s[_P + 7, l] = dot3(f20, f21, f22, S01, S11, S12) * wq
+            s[_P + 8, l] = dot3(f20, f21, f22, S02, S12, S22) * wq
             s[_EN, l] = w * wq
             s[_SVM, l] = svq * ok
             s[_GT, l] = gt * ok
@@ -296,7 +298,7 @@ def _blocks(b0, b1, X, conn, blocks, params, eps_f, fail_stress, x, v, dt_prev, 
             keep = s[_KEEP, l]
             q2 = 0.0
             for r in range(12):
-                q2 += s[_Q + r, l] * s[_Q + r, l]
+                q2 = fma(s[_Q + r, l], s[_Q + r, l], q2)
             k = kb[_KHG, l] * s[_GT, l]
             ehg = 0.5 * k * q2
             s[_EHG, l] = ehg
@@ -308,20 +310,15 @@ def _blocks(b0, b1, X, conn, blocks, params, eps_f, fail_stress, x, v, dt_prev, 
             for m in range(4):
                 c0, c1, c2 = kb[_KC + 3 * m, l], kb[_KC + 3 * m + 1, l], kb[_KC + 3 * m + 2, l]
                 q0, q1, q2 = s[_Q + 3 * m, l], s[_Q + 3 * m + 1, l], s[_Q + 3 * m + 2, l]
-                a00 += q0 * c0
-                a01 += q0 * c1
-                a02 += q0 * c2
-                a10 += q1 * c0
-                a11 += q1 * c1
-                a12 += q1 * c2
-                a20 += q2 * c0
-                a21 += q2 * c1
-                a22 += q2 * c2
-            p = (keep * s[_P, l] - k8 * a00, keep * s[_P + 1, l] - k8 * a01,
-                 keep * s[_P + 2, l] - k8 * a02, keep * s[_P + 3, l] - k8 * a10,
-                 keep * s[_P + 4, l] - k8 * a11, keep * s[_P + 5, l] - k8 * a12,
-                 keep * s[_P + 6, l] - k8 * a20, keep * s[_P + 7, l] - k8 * a21,
-                 keep * s[_P + 8, l] - k8 * a22)
+                a00, a01, a02 = fma(q0, c0, a00), fma(q0, c1, a01), fma(q0, c2, a02)
+                a10, a11, a12 = fma(q1, c0, a10), fma(q1, c1, a11), fma(q1, c2, a12)
+                a20, a21, a22 = fma(q2, c0, a20), fma(q2, c1, a21), fma(q2, c2, a22)
+            nk8 = -k8
+            p = (fma(nk8, a00, keep * s[_P, l]), fma(nk8, a01, keep * s[_P + 1, l]),
+                 fma(nk8, a02, keep * s[_P + 2, l]), fma(nk8, a10, keep * s[_P + 3, l]),
+                 fma(nk8, a11, keep * s[_P + 4, l]), fma(nk8, a12, keep * s[_P + 5, l]),
+                 fma(nk8, a20, keep * s[_P + 6, l]), fma(nk8, a21, keep * s[_P + 7, l]),
+                 fma(nk8, a22, keep * s[_P + 8, l]))
             r = (k8 * s[_Q, l], k8 * s[_Q + 1, l], k8 * s[_Q + 2, l], k8 * s[_Q + 3, l],
                  k8 * s[_Q + 4, l], k8 * s[_Q + 5, l], k8 * s[_Q + 6, l], k8 * s[_Q + 7, l],
                  k8 * s[_Q + 8, l], k8 * s[_Q + 9, l], k8 * s[_Q + 10, l], k8 * s[_Q + 11, l])
@@ -351,9 +348,9 @@ def _blocks(b0, b1, X, conn, blocks, params, eps_f, fail_stress, x, v, dt_prev, 
             for a in range(8):
                 n = np.uint64(conn[e, a])
                 f0, f1, f2 = s[_FE + 3 * a, l], s[_FE + 3 * a + 1, l], s[_FE + 3 * a + 2, l]
-                w0 += (fe[e, a, 0] + f0) * v[n, 0]
-                w1 += (fe[e, a, 1] + f1) * v[n, 1]
-                w2 += (fe[e, a, 2] + f2) * v[n, 2]
+                w0 = fma(fe[e, a, 0] + f0, v[n, 0], w0)
+                w1 = fma(fe[e, a, 1] + f1, v[n, 1], w1)
+                w2 = fma(fe[e, a, 2] + f2, v[n, 2], w2)
                 fe[e, a, 0], fe[e, a, 1], fe[e, a, 2] = f0, f1, f2
             work = w0 + w1 + w2
             ehb += s[_EHG, l]

@@ -12,7 +12,10 @@ of node gathers scalar.
 No fast-math flags: the kernels are IEEE arithmetic as written, which LLVM may only transform
 into code of the same results, so that every compiled copy of a kernel gives the same bits
 (numba compiles a callee once on its own and again inside each caller's module, and a process
-runs one or the other depending on what it compiled and what it loaded from the cache).
+runs one or the other depending on what it compiled and what it loaded from the cache). The
+multiply-adds are written as fused ones where a kernel wants them (:func:`fma`, :func:`dot3`,
+the polynomials' Horner steps): an explicit FMA rounds once in every copy, where the
+'contract' flag would let each copy fuse its own choice of them.
 """
 import math
 
@@ -52,6 +55,28 @@ def _from_bits(typingctx, i):
     def impl(context, builder, signature, args):
         return builder.bitcast(args[0], ir.DoubleType())
     return sig, impl
+
+
+@intrinsic
+def fma(typingctx, a, b, c):
+    """a b + c rounded once (LLVM's fma, which the loop vectoriser widens): an explicit fused
+    multiply-add, the same in every compiled copy (a fast-math 'contract' flag would leave
+    the fusing to the optimiser, copy by copy)."""
+    if not all(isinstance(t, types.Float) for t in (a, b, c)):
+        return None
+    sig = types.float64(types.float64, types.float64, types.float64)
+
+    def impl(context, builder, signature, args):
+        fnty = ir.FunctionType(ir.DoubleType(), [ir.DoubleType()] * 3)
+        fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.fma.f64")
+        return builder.call(fn, args)
+    return sig, impl
+
+
+@njit(inline="always")
+def dot3(a0, a1, a2, b0, b1, b2):
+    """a0 b0 + a1 b1 + a2 b2 in two fused multiply-adds."""
+    return fma(a0, b0, fma(a1, b1, a2 * b2))
 
 
 @intrinsic
@@ -110,8 +135,9 @@ def _log_reduce(x):
 def _log_finish(kf, f, s):
     """log(2^kf (1 + f)) from s = f / (2 + f) (fdlibm: log(1 + f) = 2 s + s R(s^2))."""
     z = s * s
-    r = z * (_LG[0] + z * (_LG[1] + z * (_LG[2] + z * (_LG[3] + z * (_LG[4] + z * (
-        _LG[5] + z * (_LG[6] + z * (_LG[7] + z * (_LG[8] + z * _LG[9])))))))))
+    r = z * fma(z, fma(z, fma(z, fma(z, fma(z, fma(z, fma(z, fma(z, fma(
+        z, _LG[9], _LG[8]), _LG[7]), _LG[6]), _LG[5]), _LG[4]), _LG[3]), _LG[2]), _LG[1]),
+        _LG[0])
     hfsq = 0.5 * f * f
     return kf * _LN2_HI - ((hfsq - (s * (hfsq + r) + kf * _LN2_LO)) - f)
 
@@ -144,11 +170,11 @@ def exp_expm1(x):
     x = min(max(x, -700.0), 700.0)
     kf = np.floor(x * _INV_LN2 + 0.5)
     r = (x - kf * _LN2_HI) - kf * _LN2_LO  # |r| <= ln(2) / 2
-    p = r + r * r * (_EX[0] + r * (_EX[1] + r * (_EX[2] + r * (_EX[3] + r * (_EX[4] + r * (
-        _EX[5] + r * (_EX[6] + r * (_EX[7] + r * (_EX[8] + r * (_EX[9] + r * (
-            _EX[10] + r * _EX[11])))))))))))  # expm1(r)
+    p = fma(r * r, fma(r, fma(r, fma(r, fma(r, fma(r, fma(r, fma(r, fma(r, fma(r, fma(r, fma(
+        r, _EX[11], _EX[10]), _EX[9]), _EX[8]), _EX[7]), _EX[6]), _EX[5]), _EX[4]), _EX[3]),
+        _EX[2]), _EX[1]), _EX[0]), r)  # expm1(r)
     two_k = _from_bits((np.int64(kf) + 1023) << 52)
-    return two_k + two_k * p, two_k * p + (two_k - 1.0)
+    return fma(two_k, p, two_k), fma(two_k, p, two_k - 1.0)
 
 
 @intrinsic

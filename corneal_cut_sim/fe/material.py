@@ -35,6 +35,7 @@ import numpy as np
 from numba import njit
 
 from corneal_cut_sim.fe import lanes
+from corneal_cut_sim.fe.lanes import dot3, fma
 from corneal_cut_sim.fe.eig3 import eigh3
 from corneal_cut_sim.fe.errors import FEInputError
 from corneal_cut_sim.fe.viscoelastic import MAX_TERMS
@@ -258,12 +259,14 @@ def principal_response(w0, w1, w2, n00, n10, n20, n01, n11, n21, n02, n12, n22, 
     pk = kcur * trh
     t0, t1, t2 = coef * d0 + pk, coef * d1 + pk, coef * d2 + pk  # principal Kirchhoff
     s0, s1, s2 = t0 * (w1 * w2 * iw), t1 * (w0 * w2 * iw), t2 * (w0 * w1 * iw)  # t_k / w_k
-    S00 = s0 * n00 * n00 + s1 * n01 * n01 + s2 * n02 * n02
-    S11 = s0 * n10 * n10 + s1 * n11 * n11 + s2 * n12 * n12
-    S22 = s0 * n20 * n20 + s1 * n21 * n21 + s2 * n22 * n22
-    S01 = s0 * n00 * n10 + s1 * n01 * n11 + s2 * n02 * n12
-    S02 = s0 * n00 * n20 + s1 * n01 * n21 + s2 * n02 * n22
-    S12 = s0 * n10 * n20 + s1 * n11 * n21 + s2 * n12 * n22
+    u0, u1, u2 = s0 * n00, s1 * n01, s2 * n02  # S = sum_k s_k n_k n_k^T, row 0 scaled
+    r0, r1, r2 = s0 * n10, s1 * n11, s2 * n12  # row 1 scaled
+    S00 = dot3(u0, u1, u2, n00, n01, n02)
+    S11 = dot3(r0, r1, r2, n10, n11, n12)
+    S22 = dot3(s0 * n20, s1 * n21, s2 * n22, n20, n21, n22)
+    S01 = dot3(u0, u1, u2, n10, n11, n12)
+    S02 = dot3(u0, u1, u2, n20, n21, n22)
+    S12 = dot3(r0, r1, r2, n20, n21, n22)
     energy = wd + 0.5 * kcur * trh * trh
     # P-wave modulus of the current state for the stable step: K(eps) + 4/3 G_tangent
     m_wave = kcur + 4.0 / 3.0 * g_tan
@@ -274,11 +277,11 @@ def principal_response(w0, w1, w2, n00, n10, n20, n01, n11, n21, n02, n12, n22, 
 @njit(cache=True, inline="always")
 def right_cauchy_green(f00, f01, f02, f10, f11, f12, f20, f21, f22):
     """(det F, C00, C11, C22, C01, C02, C12) of F given row-major."""
-    det = (f00 * (f11 * f22 - f12 * f21) - f01 * (f10 * f22 - f12 * f20)
-           + f02 * (f10 * f21 - f11 * f20))
-    return (det, f00 * f00 + f10 * f10 + f20 * f20, f01 * f01 + f11 * f11 + f21 * f21,
-            f02 * f02 + f12 * f12 + f22 * f22, f00 * f01 + f10 * f11 + f20 * f21,
-            f00 * f02 + f10 * f12 + f20 * f22, f01 * f02 + f11 * f12 + f21 * f22)
+    det = dot3(f00, f01, f02, fma(f11, f22, -(f12 * f21)), fma(f12, f20, -(f10 * f22)),
+               fma(f10, f21, -(f11 * f20)))
+    return (det, dot3(f00, f10, f20, f00, f10, f20), dot3(f01, f11, f21, f01, f11, f21),
+            dot3(f02, f12, f22, f02, f12, f22), dot3(f00, f10, f20, f01, f11, f21),
+            dot3(f00, f10, f20, f02, f12, f22), dot3(f01, f11, f21, f02, f12, f22))
 
 
 @njit(cache=True, error_model="numpy")
