@@ -58,9 +58,10 @@ def _gather_node(n, fe_rows, node_ptr, node_slot, mass, dx_prev, f_int, f_nodal,
     the Rayleigh quotient's terms of the last increment dx_prev (num += dx . (f_int - the last
     f_int) N m, den += dx . M dx kg m^2) and the power term w += f_ext . dx_prev (J) of the
     loads it replaces; returns them."""
+    n = np.uint64(n)  # unsigned indices: no negative-index fix-ups
     s0 = s1 = s2 = 0.0
-    for k in range(node_ptr[n], node_ptr[n + 1]):
-        q = node_slot[k]
+    for k in range(np.uint64(node_ptr[n]), np.uint64(node_ptr[n + 1])):
+        q = np.uint64(node_slot[k])
         s0 += fe_rows[q, 0]
         s1 += fe_rows[q, 1]
         s2 += fe_rows[q, 2]
@@ -92,6 +93,7 @@ def _move_node(n, X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_int, dt, dt_a
     dx_prev (J, the loads now over the last increment), ke the kinetic energy (J) at step n
     from v^n = (v^{n-1/2} + v^{n+1/2}) / 2, wbc the reactions' work (J) over the last
     increment (trapezoidal); returns them."""
+    n = np.uint64(n)  # unsigned indices: no negative-index fix-ups
     m = mass[n]
     w += f_ext[n, 0] * dx_prev[n, 0] + f_ext[n, 1] * dx_prev[n, 1] + f_ext[n, 2] * dx_prev[n, 2]
     if m > 0.0:
@@ -109,8 +111,8 @@ def _move_node(n, X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_int, dt, dt_a
         for i in range(3):
             v_old[n, i] = v[n, i]
             v[n, i] = 0.0
-    for j in range(bc_ptr[n], bc_ptr[n + 1]):
-        i = bc_dofs[j] - 3 * n
+    for j in range(np.uint64(bc_ptr[n]), np.uint64(bc_ptr[n + 1])):
+        i = np.uint64(bc_dofs[j] - 3 * np.int64(n))
         vn = (X[n, i] + bc_vals[j] * amp - x[n, i]) / dt
         vo = v_old[n, i]
         vfree = v[n, i]
