@@ -76,9 +76,10 @@ def initial_iterate(nn):
 @njit(cache=True, inline="always")
 def _node_force(rows, node_ptr, node_slot, n):
     """Node n's assembled force (3 components, N) from the element-force rows (8 ne, 3)."""
+    n = np.uint64(n)  # unsigned indices: no negative-index fix-ups
     s0 = s1 = s2 = 0.0
-    for k in range(node_ptr[n], node_ptr[n + 1]):
-        q = node_slot[k]
+    for k in range(np.uint64(node_ptr[n]), np.uint64(node_ptr[n + 1])):
+        q = np.uint64(node_slot[k])
         s0 += rows[q, 0]
         s1 += rows[q, 1]
         s2 += rows[q, 2]
