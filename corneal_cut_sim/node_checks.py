@@ -73,7 +73,7 @@ def stamp_to_ns(sec, nanosec):
 
 def rotation_angle(r_a, r_b):
     """Angle (rad) of the rotation taking r_a (3, 3) to r_b (3, 3)."""
-    c = 0.5 * (float(np.trace(r_a.T @ r_b)) - 1.0)
+    c = 0.5 * (float(np.vdot(r_a, r_b)) - 1.0)  # trace(r_a^T r_b)
     return math.acos(min(1.0, max(-1.0, c)))
 
 
@@ -115,7 +115,7 @@ class PoseGate:
         q = np.asarray(sample.quaternion, float)
         if p.shape != (3,) or q.shape != (4,):
             raise PoseRejected("non_finite", "pose must have a position (3,) and quaternion (4,)")
-        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(q))):
+        if not all(map(math.isfinite, p.tolist() + q.tolist())):
             raise PoseRejected("non_finite", f"NaN or Inf in pose: position {p.tolist()}, "
                                              f"orientation {q.tolist()}")
         try:
@@ -142,9 +142,10 @@ class PoseGate:
                                f"accepted {last.sample.stamp_ns * 1e-9:.9f} s "
                                f"({'repeated' if gap_ns == 0 else 'backwards'})")
         dt = min(gap_ns * 1e-9, self.max_time_gap_s)
-        speed = float(np.linalg.norm(p - last.tip)) / dt
+        jump = math.dist(p.tolist(), last.tip.tolist())
+        speed = jump / dt
         if speed > self.max_speed_m_s:
-            raise PoseRejected("too_fast", f"jump of {np.linalg.norm(p - last.tip) * 1e3:.4g} mm "
+            raise PoseRejected("too_fast", f"jump of {jump * 1e3:.4g} mm "
                                            f"in {dt * 1e3:.4g} ms is {speed * 1e3:.4g} mm/s, above "
                                            f"the maximum {self.max_speed_m_s * 1e3:.4g} mm/s")
         omega = rotation_angle(last.rotation, rot) / dt

@@ -17,6 +17,8 @@ a timer, reports the ramp to zero; the next pose recovers) or ``solver_error`` (
 poses are answered with the ramp to zero, then zero, until :meth:`reset`). Times are monotonic
 seconds passed in by the caller.
 """
+import math
+
 import numpy as np
 
 OK, FAULT = "OK", "FAULT"
@@ -54,7 +56,7 @@ class OutputGuard:
 
     # -- output -----------------------------------------------------------------------------
     def _clamp(self, w):
-        f = float(np.linalg.norm(w[:3]))
+        f = math.hypot(*w[:3].tolist())
         self.clamp_active = f > self.max_force_n
         if self.clamp_active:
             self.clamped += 1
@@ -73,7 +75,7 @@ class OutputGuard:
                 a = max(a, 0.0)
                 w = (1.0 - a) * w_from + a * target
         d = w - self.last
-        df = float(np.linalg.norm(d[:3]))
+        df = math.hypot(*d[:3].tolist())
         self.rate_limit_active = df > self.max_force_step_n
         if self.rate_limit_active:
             self.rate_limited += 1

@@ -7,6 +7,7 @@ blade normal (thickness). A pose is the tip position (m) and the orientation of 
 unit quaternion (x, y, z, w), the ROS convention of geometry_msgs/Pose.
 """
 import functools
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -101,12 +102,15 @@ def quaternion_to_matrix(q, tol=1e-6):
     """Rotation matrix (3, 3) of a unit quaternion (x, y, z, w). Raises FEInputError if it is not
     unit within tol or not finite."""
     q = np.asarray(q, float)
-    if q.shape != (4,) or not np.all(np.isfinite(q)):
+    if q.shape != (4,):
         raise FEInputError(f"quaternion must be 4 finite numbers (x, y, z, w), got {q!r}")
-    norm = np.linalg.norm(q)
+    x, y, z, w = q.tolist()  # floats: scalar math, a pose at 1 kHz
+    norm = math.sqrt(x * x + y * y + z * z + w * w)
+    if not math.isfinite(norm):
+        raise FEInputError(f"quaternion must be 4 finite numbers (x, y, z, w), got {q!r}")
     if abs(norm - 1.0) > tol:
         raise FEInputError(f"quaternion is not unit: |q| = {norm:.6g}")
-    x, y, z, w = q / norm
+    x, y, z, w = x / norm, y / norm, z / norm, w / norm
     return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
                      [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
                      [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
