@@ -376,10 +376,14 @@ class CuttingCore:
 
     def place_executor_thread(self):
         """Teleop, called on the thread that will spin: SCHED_FIFO priority
-        ``executor_priority`` where the OS grants it (logged)."""
+        ``executor_priority`` where the OS grants it, for it and for the DDS threads that
+        deliver its samples (logged; see :mod:`corneal_cut_sim.haptic.placement`)."""
         prio = self.p["executor_priority"]
         rt = prio > 0 and placement.realtime_priority(prio)
-        how = f"SCHED_FIFO priority {prio}" if rt else "normal scheduling"
+        how = "normal scheduling"
+        if rt:
+            n_dds = placement.realtime_dds_threads(prio)
+            how = f"SCHED_FIFO priority {prio}, and {n_dds} DDS threads"
         self.get_logger().info(f"executor thread: {how}; FE worker on "
                                f"{self.teleop.worker.solver_threads} thread(s)")
 

@@ -298,3 +298,44 @@ def test_clamp_and_rate_limit_hold(h):
     assert steps.max() <= 0.002 + 1e-12                # the rate limit
     assert np.count_nonzero(steps > 0.0019) >= 20      # it was active
     assert d["clamped_poses"] > 0 and d["rate_limited_poses"] >= 20
+
+
+def _dds_threads():
+    """{tid: scheduling policy} of this process's Fast DDS threads (named dds.*)."""
+    import os
+    out = {}
+    for tid in os.listdir("/proc/self/task"):
+        try:
+            with open(f"/proc/self/task/{tid}/comm") as fh:
+                if fh.read().startswith("dds."):
+                    out[int(tid)] = os.sched_getscheduler(int(tid))
+        except OSError:
+            continue   # the thread ended meanwhile
+    return out
+
+
+def test_dds_threads_take_the_executor_priority():
+    """placement.realtime_dds_threads gives every DDS thread of the process SCHED_FIFO where
+    the OS grants it (and reports 0, changing nothing, where it refuses)."""
+    import os
+    from corneal_cut_sim.haptic import placement
+    ctx = Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node("placement_probe", context=ctx)
+    try:
+        before = _dds_threads()
+        assert before and all(p == os.SCHED_OTHER for p in before.values())
+        n = placement.realtime_dds_threads(1)
+        after = _dds_threads()
+        if n == 0:   # refused (no CAP_SYS_NICE / rtprio limit): nothing changed
+            assert all(p == os.SCHED_OTHER for p in after.values())
+        else:
+            assert n >= len(before) and all(p == os.SCHED_FIFO for p in after.values())
+    finally:
+        for tid in _dds_threads():
+            try:
+                os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+            except OSError:
+                pass
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)

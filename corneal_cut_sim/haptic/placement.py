@@ -11,7 +11,12 @@ in-process p99 0.17-0.37 ms against 0.19-0.22 ms, over DDS p50 0.67-0.68 ms and 
 against p50 0.64-1.3 ms and p99 3.7-8.7 ms. With the host's neighbours busy the FE's two
 threads compete with the DDS threads (normal priority): over DDS p50 1.27-7.3 ms against
 0.75-3.1 ms, the FE 0.50-0.77x against 0.59-0.65x; ``solver_threads: 1`` suits such a host.
-Where the OS refuses SCHED_FIFO (it needs
+The node's DDS threads (Fast DDS's receive, event and watchdog threads, ``dds.*``), which
+hand each pose to the executor, run at the executor's SCHED_FIFO priority too
+(:func:`realtime_dds_threads`): at normal priority they waited behind the FE's two threads.
+Interleaved, three pairs, on the 2-core host with its neighbours busy: over DDS p50
+0.71-1.35 ms and p99 2.3-5.1 ms this way against p50 2.1-5.1 ms and p99 12-19 ms with
+only the executor at SCHED_FIFO. Where the OS refuses SCHED_FIFO (it needs
 CAP_SYS_NICE or an rtprio limit) the thread runs at normal priority; measured earlier on the
 2-core machine shared at load 3, without it the executor fell behind (p50 70-200 ms), with it
 p50 4-8 ms and no backlog.
@@ -44,3 +49,24 @@ def normal_priority():
         return True
     except (AttributeError, OSError, ValueError):
         return False
+
+
+def realtime_dds_threads(priority):
+    """SCHED_FIFO at priority for this process's DDS threads that exist now (Fast DDS names
+    them ``dds.*``: its receive, event and watchdog threads), so that a sample that arrives
+    preempts the FE as the executor does. Returns how many took it (0 where refused)."""
+    n = 0
+    try:
+        tasks = os.listdir("/proc/self/task")
+    except OSError:
+        return 0
+    for tid in tasks:
+        try:
+            with open(f"/proc/self/task/{tid}/comm") as fh:
+                if not fh.read().startswith("dds."):
+                    continue
+            os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(int(priority)))
+            n += 1
+        except (AttributeError, OSError, ValueError):
+            continue
+    return n
