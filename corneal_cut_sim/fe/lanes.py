@@ -61,7 +61,8 @@ def _from_bits(typingctx, i):
 def fma(typingctx, a, b, c):
     """a b + c rounded once (LLVM's fma, which the loop vectoriser widens): an explicit fused
     multiply-add, the same in every compiled copy (a fast-math 'contract' flag would leave
-    the fusing to the optimiser, copy by copy)."""
+    the fusing to the optimiser, copy by copy). On a CPU without FMA instructions LLVM calls
+    the C library's fma instead: the same results, slower."""
     if not all(isinstance(t, types.Float) for t in (a, b, c)):
         return None
     sig = types.float64(types.float64, types.float64, types.float64)

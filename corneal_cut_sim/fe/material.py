@@ -35,9 +35,9 @@ import numpy as np
 from numba import njit
 
 from corneal_cut_sim.fe import lanes
-from corneal_cut_sim.fe.lanes import dot3, fma
 from corneal_cut_sim.fe.eig3 import eigh3
 from corneal_cut_sim.fe.errors import FEInputError
+from corneal_cut_sim.fe.lanes import dot3, fma
 from corneal_cut_sim.fe.viscoelastic import MAX_TERMS
 
 KAPPA = {"paper": 2.0 / 3.0, "von_mises": math.sqrt(2.0) / 3.0}
