@@ -303,15 +303,8 @@ def test_clamp_and_rate_limit_hold(h):
 def _dds_threads():
     """{tid: scheduling policy} of this process's Fast DDS threads (named dds.*)."""
     import os
-    out = {}
-    for tid in os.listdir("/proc/self/task"):
-        try:
-            with open(f"/proc/self/task/{tid}/comm") as fh:
-                if fh.read().startswith("dds."):
-                    out[int(tid)] = os.sched_getscheduler(int(tid))
-        except OSError:
-            continue   # the thread ended meanwhile
-    return out
+    from corneal_cut_sim.haptic import placement
+    return {tid: os.sched_getscheduler(tid) for tid in placement.dds_threads()}
 
 
 def test_dds_threads_take_the_executor_priority():

@@ -74,7 +74,7 @@ def initial_iterate(nn):
 
 
 @njit(cache=True, inline="always")
-def _node_force(rows, node_ptr, node_slot, n):
+def node_force(rows, node_ptr, node_slot, n):
     """Node n's assembled force (3 components, N) from the element-force rows (8 ne, 3)."""
     n = np.uint64(n)  # unsigned indices: no negative-index fix-ups
     s0 = s1 = s2 = 0.0
@@ -131,7 +131,7 @@ def power_iteration(m, d, stiffening, team):
     if base:  # f_int(x) without the overstress, into w
         _probe_forces(m, d, False, team)
         for n in range(nn):
-            w[n, 0], w[n, 1], w[n, 2] = _node_force(rows, m.node_ptr, m.node_slot, n)
+            w[n, 0], w[n, 1], w[n, 2] = node_force(rows, m.node_ptr, m.node_slot, n)
     else:
         w[...] = d.f_int
     xp = d.gs_x
@@ -143,7 +143,7 @@ def power_iteration(m, d, stiffening, team):
     for n in range(nn):
         mn = d.mass[n]
         kn = d.gs_k[n] / mn if mn > 0.0 else 0.0
-        f = _node_force(rows, m.node_ptr, m.node_slot, n)
+        f = node_force(rows, m.node_ptr, m.node_slot, n)
         for i in range(3):
             w[n, i] = (f[i] - w[n, i]) / (h * mn) if mn > 0.0 else 0.0
         for j in range(m.bc_ptr[n], m.bc_ptr[n + 1]):

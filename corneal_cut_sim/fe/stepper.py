@@ -17,7 +17,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from corneal_cut_sim.fe.global_step import global_estimate, keep_damage
+from corneal_cut_sim.fe.global_step import global_estimate, keep_damage, node_force
 from corneal_cut_sim.fe.kernels import (CK_ALPHA, CK_DT, CK_DTCRIT, CK_GS_LAM, CK_HELD,
                                         CK_STEPS, CK_T, DT_ABOVE_STABLE, EN_DAMP, EN_EXT,
                                         EN_HG, EN_KIN, INVERTED, MAX_STEPS, NONFINITE, OK, RAISED,
@@ -58,13 +58,8 @@ def _gather_node(n, fe_rows, node_ptr, node_slot, mass, dx_prev, f_int, f_nodal,
     the Rayleigh quotient's terms of the last increment dx_prev (num += dx . (f_int - the last
     f_int) N m, den += dx . M dx kg m^2) and the power term w += f_ext . dx_prev (J) of the
     loads it replaces; returns them."""
+    s0, s1, s2 = node_force(fe_rows, node_ptr, node_slot, n)
     n = np.uint64(n)  # unsigned indices: no negative-index fix-ups
-    s0 = s1 = s2 = 0.0
-    for k in range(np.uint64(node_ptr[n]), np.uint64(node_ptr[n + 1])):
-        q = np.uint64(node_slot[k])
-        s0 += fe_rows[q, 0]
-        s1 += fe_rows[q, 1]
-        s2 += fe_rows[q, 2]
     d0, d1, d2 = dx_prev[n, 0], dx_prev[n, 1], dx_prev[n, 2]
     mn = mass[n]
     num += d0 * (s0 - f_int[n, 0])

@@ -51,21 +51,31 @@ def normal_priority():
         return False
 
 
-def realtime_dds_threads(priority):
-    """SCHED_FIFO at priority for this process's DDS threads that exist now (Fast DDS names
-    them ``dds.*``: its receive, event and watchdog threads), so that a sample that arrives
-    preempts the FE as the executor does. Returns how many took it (0 where refused)."""
-    n = 0
+def dds_threads():
+    """Thread ids of this process's DDS threads that exist now (Fast DDS names them ``dds.*``:
+    its receive, event and watchdog threads); [] where /proc is not there."""
+    tids = []
     try:
         tasks = os.listdir("/proc/self/task")
     except OSError:
-        return 0
+        return tids
     for tid in tasks:
         try:
             with open(f"/proc/self/task/{tid}/comm") as fh:
-                if not fh.read().startswith("dds."):
-                    continue
-            os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(int(priority)))
+                if fh.read().startswith("dds."):
+                    tids.append(int(tid))
+        except OSError:
+            continue   # the thread ended meanwhile
+    return tids
+
+
+def realtime_dds_threads(priority):
+    """SCHED_FIFO at priority for :func:`dds_threads`, so that a sample that arrives preempts
+    the FE as the executor does. Returns how many took it (0 where refused)."""
+    n = 0
+    for tid in dds_threads():
+        try:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(int(priority)))
             n += 1
         except (AttributeError, OSError, ValueError):
             continue
