@@ -71,6 +71,34 @@ def test_secant_recovers_a_linear_stiffness_and_holds_unmoved_directions():
     assert np.abs(softening.update(np.array([0.0, 0.0, -1e-5]), 0.5 * f0)).max() < 1e-9
 
 
+def _secant_reference(pairs, ridge, k_max):
+    """The secant fit in numpy: least squares by np.linalg.solve, bound by np.linalg.eigh."""
+    xs, fs = np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs])
+    dx, df = xs[:-1] - xs[-1], fs[:-1] - fs[-1]
+    kt = np.linalg.solve(dx.T @ dx + ridge * np.eye(3), dx.T @ df)
+    k = 0.5 * (kt.T + kt)
+    lam, vec = np.linalg.eigh(k)
+    return (vec * np.clip(lam, -k_max, 0.0)) @ vec.T
+
+
+def test_compiled_secant_equals_the_numpy_reference():
+    rng = np.random.default_rng(7)
+    k_true = -np.array([[900.0, 50.0, 0.0], [50.0, 300.0, -40.0], [0.0, -40.0, 2500.0]])
+    est = SecantStiffness(2000.0, window=5)
+    pairs = []
+    x = np.zeros(3)
+    for i in range(40):           # a drifting walk: the window fills, then slides
+        x = x + rng.normal(0.0, 20e-6, 3) + np.array([0.0, 0.0, -10e-6])
+        f = k_true @ x + rng.normal(0.0, 1e-4, 3)
+        k = est.update(x, f)
+        pairs = (pairs + [(x.copy(), f)])[-5:]
+        if len(pairs) >= 2:
+            np.testing.assert_allclose(k, _secant_reference(pairs, est.ridge, 2000.0),
+                                       rtol=1e-9, atol=1e-9)
+    lam = np.linalg.eigvalsh(k)
+    assert lam.min() == pytest.approx(-2000.0, abs=1e-6)   # 2500 N/m clipped to the bound
+
+
 # -- guard ------------------------------------------------------------------------------------
 def make_guard(**kw):
     args = dict(max_force_n=1.0, max_force_step_n=0.01, stale_timeout_s=0.05, ramp_s=0.1)

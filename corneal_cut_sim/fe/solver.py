@@ -3,6 +3,7 @@ import math
 
 import numba
 import numpy as np
+from numba import njit
 
 from corneal_cut_sim.fe import kernels as K
 from corneal_cut_sim.fe.bundles import Controls, State
@@ -264,20 +265,15 @@ class ExplicitSolver:
     def set_body_motion(self, b, points, normals, reference, velocity):
         """Place rigid body b now: its planes through ``points`` (k, 3) m with outward ``normals``
         (k, 3), moment reference point (3,) m, moving on at ``velocity`` (3,) m/s."""
-        d = self.state
         lo, hi = int(self.model.body_ptr[b]), int(self.model.body_ptr[b + 1])
         points, normals = np.asarray(points, float), np.asarray(normals, float)
         if points.shape != (hi - lo, 3) or normals.shape != (hi - lo, 3):
             raise FEInputError(f"body {b} has {hi - lo} planes: points and normals must be ({hi - lo}, 3)")
-        vel, reference = np.asarray(velocity, float), np.asarray(reference, float)
-        if not (np.isfinite(points).all() and np.isfinite(normals).all() and np.isfinite(vel).all()
-                and np.isfinite(reference).all()):
+        d = self.state
+        if not place_body(d.plane_p, d.plane_n, d.body_ref, d.body_v, b, lo, points, normals,
+                          np.asarray(reference, float), np.asarray(velocity, float),
+                          d.clock[K.CK_T]):
             raise FEInputError("body motion contains NaN or Inf")
-        t = float(d.clock[K.CK_T])
-        d.plane_p[lo:hi] = points - vel * t
-        d.plane_n[lo:hi] = normals / np.sqrt((normals * normals).sum(axis=1))[:, None]
-        d.body_ref[b] = reference - vel * t
-        d.body_v[b] = vel
 
     @property
     def plane_force(self):
@@ -296,3 +292,30 @@ class ExplicitSolver:
         if not np.array_equal(self.model.bc_dofs[sel], np.asarray(dofs)):
             raise FEInputError("reaction() asked for dofs that are not prescribed")
         return float(self.react[sel].sum())
+
+
+@njit(cache=True, nogil=True)
+def place_body(plane_p, plane_n, body_ref, body_v, b, lo, points, normals, reference, velocity,
+               t):
+    """Body b's planes lo.. (plane_p, plane_n (np, 3)) through points (k, 3) m with the unit
+    normals of normals (k, 3), its reference point body_ref[b] (3,) m and velocity body_v[b]
+    (3,) m/s, all as at time 0 of a motion that reaches them at time t (s). Returns False, and
+    writes nothing, if an input is not finite."""
+    ok = math.isfinite(t)
+    for c in range(3):
+        ok = ok and math.isfinite(reference[c]) and math.isfinite(velocity[c])
+    for k in range(points.shape[0]):
+        for c in range(3):
+            ok = ok and math.isfinite(points[k, c]) and math.isfinite(normals[k, c])
+    if not ok:
+        return False
+    for k in range(points.shape[0]):
+        n0, n1, n2 = normals[k, 0], normals[k, 1], normals[k, 2]
+        norm = np.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+        for c in range(3):
+            plane_p[lo + k, c] = points[k, c] - velocity[c] * t
+            plane_n[lo + k, c] = normals[k, c] / norm
+    for c in range(3):
+        body_ref[b, c] = reference[c] - velocity[c] * t
+        body_v[b, c] = velocity[c]
+    return True

@@ -15,10 +15,13 @@ presses in (dF/dx negative semi-definite, a passive spring); a softening slope (
 falling as the blade advances, at the puncture) is held flat instead of extrapolated, so an
 extrapolation is bounded and never feeds energy in.
 """
-import collections
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
+
+from corneal_cut_sim.fe.eig3 import eigh3
 
 #: FE updates the secant fits over
 SECANT_WINDOW = 8
@@ -50,9 +53,74 @@ class LocalModel:
 
 def bounded_stiffness(k, max_stiffness_n_m):
     """Symmetric part of dF/dx k (3, 3) with its eigenvalues clipped to [-max, 0] (N/m)."""
-    k = 0.5 * (np.asarray(k, float) + np.asarray(k, float).T)
-    lam, vec = np.linalg.eigh(k)
-    return (vec * np.clip(lam, -max_stiffness_n_m, 0.0)) @ vec.T
+    out = np.empty((3, 3))
+    _bound_into(np.ascontiguousarray(k, dtype=float), float(max_stiffness_n_m), out)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _bound_into(k, k_max, out):
+    """out (3, 3) <- the symmetric part of k (3, 3) with its eigenvalues clipped to
+    [-k_max, 0] (fe.eig3's Jacobi solve)."""
+    a01, a02, a12 = 0.5 * (k[0, 1] + k[1, 0]), 0.5 * (k[0, 2] + k[2, 0]), 0.5 * (k[1, 2] + k[2, 1])
+    w0, w1, w2, v00, v10, v20, v01, v11, v21, v02, v12, v22 = eigh3(
+        k[0, 0], a01, a02, k[1, 1], a12, k[2, 2])
+    w0, w1, w2 = min(max(w0, -k_max), 0.0), min(max(w1, -k_max), 0.0), min(max(w2, -k_max), 0.0)
+    v = ((v00, v01, v02), (v10, v11, v12), (v20, v21, v22))   # rows i, columns the vectors
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = w0 * v[i][0] * v[j][0] + w1 * v[i][1] * v[j][1] + w2 * v[i][2] * v[j][2]
+
+
+@njit(cache=True, nogil=True)
+def secant_add(xs, fs, n, x, f, motion_floor, ridge, k_max, k):
+    """Add the pair (x (3,) m, f (3,) N) to the window xs, fs (w, 3), whose first n rows hold
+    the pairs oldest first, and refit k (3, 3) N/m; returns the new n. A pair within
+    motion_floor (m) of the newest leaves everything as it was. The fit: K minimising
+    sum |dF_i - K dx_i|^2 + ridge |K|^2 over the differences to the newest pair (K^T =
+    (dX^T dX + ridge I)^-1 dX^T dF), then :func:`_bound_into`; k untouched below 2 pairs."""
+    w = xs.shape[0]
+    if n > 0:
+        d0, d1, d2 = x[0] - xs[n - 1, 0], x[1] - xs[n - 1, 1], x[2] - xs[n - 1, 2]
+        if math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) < motion_floor:
+            return n
+    if n == w:                       # the window is full: the oldest pair leaves
+        for i in range(w - 1):
+            for c in range(3):
+                xs[i, c], fs[i, c] = xs[i + 1, c], fs[i + 1, c]
+        n = w - 1
+    for c in range(3):
+        xs[n, c], fs[n, c] = x[c], f[c]
+    n += 1
+    if n < 2:
+        return n
+    a = np.zeros((3, 3))              # dX^T dX + ridge I (symmetric positive definite)
+    b = np.zeros((3, 3))              # dX^T dF
+    for i in range(n - 1):
+        for r in range(3):
+            dxr = xs[i, r] - xs[n - 1, r]
+            for c in range(3):
+                a[r, c] += dxr * (xs[i, c] - xs[n - 1, c])
+                b[r, c] += dxr * (fs[i, c] - fs[n - 1, c])
+    for r in range(3):
+        a[r, r] += ridge
+    inv = np.empty((3, 3))            # the adjugate over the determinant
+    inv[0, 0] = a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]
+    inv[0, 1] = a[0, 2] * a[2, 1] - a[0, 1] * a[2, 2]
+    inv[0, 2] = a[0, 1] * a[1, 2] - a[0, 2] * a[1, 1]
+    inv[1, 0] = a[1, 2] * a[2, 0] - a[1, 0] * a[2, 2]
+    inv[1, 1] = a[0, 0] * a[2, 2] - a[0, 2] * a[2, 0]
+    inv[1, 2] = a[0, 2] * a[1, 0] - a[0, 0] * a[1, 2]
+    inv[2, 0] = a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]
+    inv[2, 1] = a[0, 1] * a[2, 0] - a[0, 0] * a[2, 1]
+    inv[2, 2] = a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]
+    det = a[0, 0] * inv[0, 0] + a[0, 1] * inv[1, 0] + a[0, 2] * inv[2, 0]
+    kk = np.empty((3, 3))             # K = (A^-1 B)^T = B^T A^-1 (A symmetric)
+    for r in range(3):
+        for c in range(3):
+            kk[r, c] = (b[0, r] * inv[0, c] + b[1, r] * inv[1, c] + b[2, r] * inv[2, c]) / det
+    _bound_into(kk, k_max, k)
+    return n
 
 
 class SecantStiffness:
@@ -67,24 +135,20 @@ class SecantStiffness:
         self.max_stiffness_n_m = float(max_stiffness_n_m)
         self.motion_floor_m = float(motion_floor_m)
         self.ridge = self.motion_floor_m ** 2
-        self._pairs = collections.deque(maxlen=int(window))
+        self._xs, self._fs = np.zeros((int(window), 3)), np.zeros((int(window), 3))
+        self._n = 0
         self._k = np.zeros((3, 3))
+        # compile or load the kernel now, not at the first update of a live run
+        secant_add(np.zeros((2, 3)), np.zeros((2, 3)), 0, np.zeros(3), np.zeros(3), 1.0, 1.0,
+                   1.0, np.zeros((3, 3)))
 
     def reset(self):
-        self._pairs.clear()
+        self._n = 0
         self._k = np.zeros((3, 3))
 
     def update(self, x, f):
-        """Add a pair; returns the new K (3, 3)."""
-        x = np.asarray(x, float)
-        if self._pairs and np.linalg.norm(x - self._pairs[-1][0]) < self.motion_floor_m:
-            return self._k.copy()
-        self._pairs.append((x.copy(), np.asarray(f, float).copy()))
-        if len(self._pairs) < 2:
-            return self._k.copy()
-        xs = np.array([p[0] for p in self._pairs])
-        fs = np.array([p[1] for p in self._pairs])
-        dx, df = xs[:-1] - xs[-1], fs[:-1] - fs[-1]          # (n, 3)
-        kt = np.linalg.solve(dx.T @ dx + self.ridge * np.eye(3), dx.T @ df)  # K^T
-        self._k = bounded_stiffness(kt.T, self.max_stiffness_n_m)
+        """Add a pair; returns the new K (3, 3) (:func:`secant_add`, one compiled call)."""
+        self._n = secant_add(self._xs, self._fs, self._n, np.asarray(x, float),
+                             np.asarray(f, float), self.motion_floor_m, self.ridge,
+                             self.max_stiffness_n_m, self._k)
         return self._k.copy()
