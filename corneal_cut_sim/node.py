@@ -98,6 +98,10 @@ FADE_TICK_S = 0.005
 #: teleop: the stale-input check runs every stale_timeout_s times this (at most every 20 ms),
 #: so that the executor spends its time on the poses
 STALE_CHECK_FRACTION = 0.5
+#: teleop: while poses wait for the FE, the model figures of /diagnostics (energies, deleted
+#: elements; tens of us on the FE's thread) are read after an update at most this often (s);
+#: after an update that finds no pose waiting, always
+MODEL_STATS_PERIOD_S = 0.02
 
 #: name: (default, description, (min, max) or choices or a constraint in words, read_only), as
 #: declared to ROS; from :data:`interface.PARAMETERS`
@@ -214,6 +218,7 @@ class CuttingCore:
         self.fade_wrenches = 0                   # teleop: published by the guard's timer
         self._steps_seen = None                  # teleop: (solver steps, model time) at the
         #                                          last FE update
+        self._stats_read_s = -math.inf           # teleop: monotonic time of that last read
         self.last_error = ""
         now_s = self._now_s()
         rate = self.p["expected_pose_rate_hz"]
@@ -394,7 +399,10 @@ class CuttingCore:
             self._step_s = (self.session.time - self._steps_seen[1]) / (steps - self._steps_seen[0])
         self._steps_seen = (steps, self.session.time)
         self._state_stamp_ns = acc.sample.stamp_ns
-        self._model_stats = self._read_model_stats()
+        now = time.monotonic()
+        if acc.first or not self.teleop.worker.pose_waiting \
+                or now - self._stats_read_s >= MODEL_STATS_PERIOD_S:
+            self._model_stats, self._stats_read_s = self._read_model_stats(), now
         with self._stats_lock:
             self._version += 1
         if self._snapshot_wanted:

@@ -76,6 +76,12 @@ class FEWorker:
                 self._latest = accepted
             self._cv.notify()
 
+    @property
+    def pose_waiting(self):
+        """Whether a submitted pose waits for the next update (read without the lock: a
+        hint, for work that can wait while the FE has poses to step)."""
+        return self._first is not None or self._latest is not None
+
     def reset(self):
         """Drop waiting poses, wait for the update in progress, restore the pressurised state,
         clear a fault. Returns the poses dropped."""

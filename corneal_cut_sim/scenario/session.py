@@ -131,20 +131,22 @@ class CuttingSession:
         rotation = np.asarray(rotation, float)
         if tip.shape != (3,) or rotation.shape != (3, 3):
             raise FEInputError("pose must be a tip (3,) and a rotation (3, 3)")
-        if not (np.all(np.isfinite(tip)) and np.all(np.isfinite(rotation)) and math.isfinite(t)):
+        if not (math.isfinite(t) and np.isfinite(tip).all() and np.isfinite(rotation).all()):
             raise FEInputError("pose or time contains NaN or Inf")
-        dt = t - self.time
+        solver = self.solver
+        t_start = solver.time
+        dt = t - (t_start - self._t0)
         if not dt > 0:
             raise FEInputError(f"time {t:.9g} s is not after the model time {self.time:.9g} s")
         velocity = (tip - self.tip) / dt
         self._seed_cut(tip, rotation)
         pts, nrm = self.keratome.world_planes(self.tip, rotation)
-        self.solver.set_body_motion(0, pts, nrm, self.tip, velocity)
-        impulse0, t_start = self.solver.body_impulse[0].copy(), self.solver.time
-        self.solver.advance_to(self._t0 + t)
+        solver.set_body_motion(0, pts, nrm, self.tip, velocity)
+        impulse = solver.body_impulse[0]     # a view: the advance accumulates into it
+        impulse0 = impulse.copy()
+        solver.advance_to(self._t0 + t)
         self.tip, self.rotation = tip, rotation
-        return self._whole_eye((self.solver.body_impulse[0] - impulse0)
-                               / (self.solver.time - t_start))
+        return self._whole_eye((impulse - impulse0) / (solver.time - t_start))
 
     def _seed_cut(self, tip, rotation):
         """Seed the cut points on the blade's mid-plane (through the tip, spanned by the blade
@@ -153,7 +155,7 @@ class CuttingSession:
         turns before its edges have engaged a point."""
         s = self.solver
         if not self.model.has_cut or (self._seeded_rotation is not None
-                                      and np.array_equal(rotation, self._seeded_rotation)):
+                                      and (rotation == self._seeded_rotation).all()):
             return
         if np.any(s.cpt_gmax > 0.0) or np.any(s.cpt_cut):
             return  # the cut has begun in its plane
