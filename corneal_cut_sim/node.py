@@ -747,7 +747,7 @@ class CuttingCore:
                     self._step_s = (s.time - t_model) / steps
                 with self._stats_lock:
                     for acc_ in (self._window, self._total):
-                        acc_[0] += acc.t_s - t_model
+                        acc_[0] += s.time - t_model
                         acc_[1] += wall
         except PoseRejected as rej:
             self._reject(rej, sample.stamp_ns)

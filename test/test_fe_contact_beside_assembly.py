@@ -50,7 +50,7 @@ class _Sequential:
     def __call__(self, t_end):
         s = self.s
         c = Controls(s.damping, s.adaptive_dr, s.dt_max, s.dt_fixed, s.safety, float(t_end),
-                     10**9, math.inf, s.global_every)
+                     10**9, math.inf, s.global_every, True)
         assert _sequential(s.model.arrays, s.state, c) == OK
 
 

@@ -32,6 +32,7 @@ from std_srvs.srv import Trigger  # noqa: E402
 from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
 from corneal_cut_sim.fe.errors import InstabilityError  # noqa: E402
+from corneal_cut_sim.fe.kernels import CK_DTCRIT  # noqa: E402
 from corneal_cut_sim.node import PARAMETERS, POSE_TOPIC, CuttingNode  # noqa: E402
 from corneal_cut_sim.node_checks import REASONS  # noqa: E402
 
@@ -689,8 +690,11 @@ def test_diagnostics(fresh):
                 "deleted_elements", "queue_length", "latency_p99_s", "model_time_s"):
         assert key in v, key
     assert all(f"rejected.{r}" in v for r in REASONS)
-    assert 0 < float(v["solver_step_s"]) <= DT_NS * 1e-9 * (1 + 1e-9)  # within one pose interval
-    assert float(v["model_time_s"]) == pytest.approx(2 * DT_NS * 1e-9)
+    # full stable steps, not cut to the pose interval: the model is within a step of the pose
+    step = float(v["solver_step_s"])
+    full = h.node.session.solver.safety * h.node.session.solver.clock[CK_DTCRIT]
+    assert 0 < step <= full * (1 + 1e-9)
+    assert 0 <= 2 * DT_NS * 1e-9 - float(v["model_time_s"]) < step
     assert int(v["deleted_elements"]) == 0
     rtf = float(h.node.diagnostics()["real_time_factor_total"])
     print(f"solver real-time factor (simulated s per wall s stepping): {rtf:.4g}")

@@ -32,7 +32,8 @@ def node():
 def test_step_and_latency_are_meaningful_in_the_last_message(node):
     solver = node.session.solver
     full_step = min(solver.dt_max, solver.safety * solver.clock[CK_DTCRIT])
-    # 8.01 full steps: the advance takes 9 equal steps of 8.01 / 9 of a full one
+    # poses 8.01 full steps apart: each advance takes 8 full steps and carries the rest into
+    # the next (the steps are not cut to meet the poses' times)
     interval_ns = int(round(8.01 * full_step * 1e9))
     t0 = 5_000_000_000
     with node._model_lock:
@@ -40,10 +41,12 @@ def test_step_and_latency_are_meaningful_in_the_last_message(node):
             node._process(PoseSample(t0 + k * interval_ns, node.frame_id, TIP, Q_DOWN,
                                      time.perf_counter_ns()))
     assert node.accepted == 3
-    assert solver.dt == pytest.approx(interval_ns * 1e-9 / 9, rel=0.02)
+    assert solver.dt == pytest.approx(full_step, rel=0.02)
+    lag = node.session.pose_time - node.session.time   # the model within a step of the pose
+    assert 0.0 <= lag < solver.dt and node.session.pose_time == 2 * interval_ns * 1e-9
     d = node.diagnostics()
-    # 9 steps per interval (the stable step barely moves in air)
-    assert d["solver_step_s"] == pytest.approx(interval_ns * 1e-9 / 9, rel=0.02)
+    # full steps (the stable step barely moves in air)
+    assert d["solver_step_s"] == pytest.approx(full_step, rel=0.02)
     assert 0.5 * full_step < d["solver_step_s"] <= full_step
     assert d["latency_poses"] == 3 and d["latency_p50_s"] > 0
     last = node.diagnostics()  # no wrench since the last message, as at the end of a replay

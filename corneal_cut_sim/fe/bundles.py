@@ -146,3 +146,5 @@ class Controls(NamedTuple):
     hold_time: float    # s loads held at their value at this time
     global_every: int   # steps between two power iterations of the global stable-step
                         # estimate (fe.global_step); 0: the element bound alone
+    land: bool          # True: the steps are balanced to land on t_end; False: full steps
+                        # while one fits, the call ends less than a step before t_end

@@ -156,15 +156,17 @@ class ExplicitSolver:
             elem_npts=pts.npts, cpt_cut=np.zeros(npt, np.uint8), cpt_gmax=np.zeros(npt))
 
     # -- stepping -------------------------------------------------------------------------
-    def advance_to(self, t_end, max_steps=10**9, hold_time=math.inf):
+    def advance_to(self, t_end, max_steps=10**9, hold_time=math.inf, land=True):
         """Advance to time t_end (s); loads held at their value at hold_time (s) if given.
+        land=False: full stable steps while one fits, ending less than a step before t_end
+        (what a pose-driven caller wants: the steps need not meet the poses' times).
 
         Raises InstabilityError / FEInputError on failure."""
         if math.isnan(t_end) or (math.isinf(t_end) and max_steps >= 10**9):
             raise FEInputError(f"t_end must be finite unless max_steps bounds the run, got {t_end!r}")
         controls = Controls(self.damping, self.adaptive_dr, self.dt_max, self.dt_fixed,
                             self.safety, float(t_end), int(max_steps), float(hold_time),
-                            self.global_every)
+                            self.global_every, bool(land))
         status, info = advance(self.model.arrays, self.state, controls,
                                numba.get_num_threads())
         if status == K.INVERTED:

@@ -459,7 +459,9 @@ def stable_step(d, c, dt_elem, lam_e, lam_hat, lam_c, lam_new, t):
     dt_crit) balanced over what is left to t_end: (t_end - t) / ceil((t_end - t) / dt_want).
     Equal steps, not a short one at the end: central differences with a short step before each
     long one (the interval of every advance call) grew a mode at 0.86 of its critical step, with
-    a step below the critical step throughout. Returns (dt_crit, dt) s."""
+    a step below the critical step throughout. Without c.land, dt_want, cut to what is left
+    (the loop takes a step only where the last one fits, so a cut step is at least that
+    long). Returns (dt_crit, dt) s."""
     if lam_hat > 0.0:
         lam = min(lam_e + lam_c, lam_hat + lam_new)
         d.clock[CK_GS_LAM] = lam
@@ -476,7 +478,9 @@ def stable_step(d, c, dt_elem, lam_e, lam_hat, lam_c, lam_new, t):
             dt = max(left, 1e-3 * dt)
     else:
         dt = min(c.dt_max, c.safety * dt_crit)
-        if left < np.inf:
+        if not c.land:
+            dt = min(dt, left)
+        elif left < np.inf:
             dt = left / math.ceil(left / dt * (1.0 - 1e-12))
     return dt_crit, dt
 
@@ -548,7 +552,8 @@ def _steps(m, d, c, team):
     # the contact beside a serial assembly, where the model has contact to run
     beside = nblocks == 0 and (m.contact_nodes.shape[0] > 0 or d.cpt_elem.shape[0] > 0)
     stiffening = stiffening_bound(m.prony_g)  # 1 without a Prony series
-    while d.clock[CK_T] < c.t_end * (1.0 - 1e-12) - 1e-15:
+    while d.clock[CK_T] < c.t_end * (1.0 - 1e-12) - 1e-15 and (
+            c.land or d.clock[CK_T] + d.clock[CK_DT] <= c.t_end * (1.0 + 1e-12)):
         if steps >= c.max_steps:
             return MAX_STEPS, steps
         dt_prev = d.clock[CK_DT]

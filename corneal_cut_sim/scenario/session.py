@@ -84,6 +84,8 @@ class CuttingSession:
         self._t0 = self.solver.time
         self._initial = self.solver.snapshot()
         self._initial_pose = (self.tip.copy(), self.rotation.copy())
+        #: time (s since the pressurised state) of the last pose the blade was moved to
+        self.pose_time = 0.0
         self._band_nodes = band_nodes
         xb = self.mesh.nodes[self.mesh.elems[band]]
         #: the blade grown by this much (m) contains a node of any band element it has entered
@@ -95,13 +97,15 @@ class CuttingSession:
     # -- driving --------------------------------------------------------------------------
     @property
     def time(self):
-        """Seconds since the pressurised state."""
+        """Model time: seconds since the pressurised state (at most a stable step before
+        :attr:`pose_time` after :meth:`advance_to_pose`)."""
         return self.solver.time - self._t0
 
     def reset(self):
         """Back to the pressurised initial state, blade parked, t = 0."""
         self.solver.restore(self._initial)
         self.tip, self.rotation = (a.copy() for a in self._initial_pose)
+        self.pose_time = 0.0
         self._seeded_rotation = None
 
     def blade_inside(self, tip, rotation):
@@ -117,36 +121,46 @@ class CuttingSession:
             raise FEInputError("the blade pose is inside the tissue: it must enter from outside")
         pts, nrm = self.keratome.world_planes(tip, rotation)
         self.solver.set_body_motion(0, pts, nrm, tip, np.zeros(3))
-        self.tip, self.rotation = tip.copy(), rotation.copy()
+        self.tip, self.rotation, self.pose_time = tip.copy(), rotation.copy(), self.time
 
     def advance_to_pose(self, t, tip, rotation):
         """Move the blade to pose (tip (3,) m, rotation (3, 3)) reached at time t (s), stepping
-        the model there. Returns the mean wrench (6,) of the tissue on the blade over the
-        interval (N, N m about the tip; whole-eye values): the impulse over the interval divided
-        by its length, what a load cell read at the pose rate reports (a box-car anti-alias
-        filter), so vibrations faster than the pose rate average out instead of aliasing.
-        Raises FEInputError for t not after the current time or a non-finite pose; the state
-        is untouched then."""
+        the model towards it. Returns the mean wrench (6,) of the tissue on the blade over the
+        steps taken (N, N m about the tip; whole-eye values): the impulse over them divided by
+        their length, what a load cell read at the pose rate reports (a box-car anti-alias
+        filter), so vibrations faster than the pose rate average out instead of aliasing; the
+        wrench now if no step fitted.
+
+        The steps are full stable steps, not cut to meet the poses' times: the model stops
+        less than one step before t (:attr:`time`) and carries the rest into the next call,
+        where the blade goes on along the new segment (:attr:`pose_time` is t). Cutting every
+        interval to land on it would take ceil(interval / step) steps, a fifth more at 1 kHz on
+        the whole eye. Raises FEInputError for t not after the last pose's time or a
+        non-finite pose; the state is untouched then."""
         tip = np.asarray(tip, float)
         rotation = np.asarray(rotation, float)
         if tip.shape != (3,) or rotation.shape != (3, 3):
             raise FEInputError("pose must be a tip (3,) and a rotation (3, 3)")
         if not (math.isfinite(t) and np.isfinite(tip).all() and np.isfinite(rotation).all()):
             raise FEInputError("pose or time contains NaN or Inf")
+        dt = t - self.pose_time
+        if not dt > 0:
+            raise FEInputError(f"time {t:.9g} s is not after the last pose's time "
+                               f"{self.pose_time:.9g} s")
         solver = self.solver
         t_start = solver.time
-        dt = t - (t_start - self._t0)
-        if not dt > 0:
-            raise FEInputError(f"time {t:.9g} s is not after the model time {self.time:.9g} s")
         velocity = (tip - self.tip) / dt
         self._seed_cut(tip, rotation)
-        pts, nrm = self.keratome.world_planes(self.tip, rotation)
-        solver.set_body_motion(0, pts, nrm, self.tip, velocity)
+        # the blade now (at most a step before the last pose's time), on the new segment
+        now = self.tip + velocity * ((t_start - self._t0) - self.pose_time)
+        pts, nrm = self.keratome.world_planes(now, rotation)
+        solver.set_body_motion(0, pts, nrm, now, velocity)
         impulse = solver.body_impulse[0]     # a view: the advance accumulates into it
         impulse0 = impulse.copy()
-        solver.advance_to(self._t0 + t)
-        self.tip, self.rotation = tip, rotation
-        return self._whole_eye((impulse - impulse0) / (solver.time - t_start))
+        solver.advance_to(self._t0 + t, land=False)
+        self.tip, self.rotation, self.pose_time = tip, rotation, float(t)
+        elapsed = solver.time - t_start
+        return self._whole_eye((impulse - impulse0) / elapsed) if elapsed > 0 else self.wrench()
 
     def _seed_cut(self, tip, rotation):
         """Seed the cut points on the blade's mid-plane (through the tip, spanned by the blade
