@@ -65,6 +65,19 @@ def test_secant_recovers_a_linear_stiffness_and_holds_unmoved_directions():
     for _ in range(20):
         k = est.update(x + 1e-7, f0)
     np.testing.assert_array_equal(k, held)
+    # a move up, then the blade stops there while the force relaxes: the held updates' pairs
+    # (at the stop, a half move from the move's midpoint pair) add nothing
+    est.reset()
+    for i in range(5):
+        x = np.array([0.0, 0.0, -10e-6 * i])
+        est.update(x, f0 + k_true @ x, 10e-6)
+    stop = x + np.array([0.0, 0.0, 3e-6])
+    k = est.update(0.5 * (x + stop), f0 + k_true @ (0.5 * (x + stop)), 3e-6)
+    held = k.copy()
+    for j in range(10):
+        k = est.update(stop, f0 + k_true @ stop - np.array([0.0, 0.0, 1e-3 * (j + 1)]), 0.0)
+    np.testing.assert_array_equal(k, held)
+    assert k[2, 2] == pytest.approx(-400.0, rel=0.01)
     assert np.all(SecantStiffness(300.0).update(np.zeros(3), f0) == 0.0)   # one pair: none
     softening = SecantStiffness(300.0)        # force falls as the blade goes down: held flat
     softening.update(np.zeros(3), f0)

@@ -13,6 +13,7 @@ the 1 kHz stream's RMS error against the exact replay was 0.005-0.019 N with 3-5
 with 0.1 s. ``advance_to_pose`` releases the GIL inside numba, so
 the answering thread runs meanwhile. The session is touched only under ``lock``.
 """
+import math
 import threading
 import time
 
@@ -130,18 +131,20 @@ class FEWorker:
         if acc.first or self._last is None:
             s.place_blade(acc.tip, acc.rotation)
             w, pos, t = s.wrench(), acc.tip.copy(), 0.0
+            moved = math.inf                 # the placement: the window's first pair
             self.estimator.reset()
         else:
             dt = min((stamp - self._last[0]) * 1e-9, self.max_update_s)
             t = self._t + dt
             w = s.advance_to_pose(t, acc.tip, acc.rotation)
             pos = 0.5 * (self._last[1] + acc.tip)
+            moved = math.dist(self._last[1], acc.tip)
             wall = time.perf_counter() - wall0
             for acc_ in (self._window, self._total):
                 acc_[0] += 1
                 acc_[1] += dt
                 acc_[2] += wall
-        k = self.estimator.update(pos, w[:3])
+        k = self.estimator.update(pos, w[:3], moved)
         self._last, self._t = (stamp, acc.tip.copy()), t
         self._version += 1
         self.updates += 1

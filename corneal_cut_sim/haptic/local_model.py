@@ -127,9 +127,10 @@ class SecantStiffness:
     """K (3, 3) N/m from the last ``window`` (position (3,) m, force (3,) N) pairs: minimises
     sum |dF_i - K dx_i|^2 + lambda |K|^2 over the differences to the newest pair, lambda =
     ``motion_floor_m``^2 (directions moved less than that get K -> 0), then
-    :func:`bounded_stiffness`. A pair closer than ``motion_floor_m`` to the newest one kept
-    adds nothing (the blade held still says nothing of the stiffness): K stays as it was, so a
-    pause of the hand does not forget the tissue's stiffness."""
+    :func:`bounded_stiffness`. A pair closer than ``motion_floor_m`` to the newest one kept,
+    or from an update that moved the blade less than that, adds nothing (the blade held still
+    says nothing of the stiffness): K stays as it was, so a pause of the hand does not forget
+    the tissue's stiffness."""
 
     def __init__(self, max_stiffness_n_m, window=SECANT_WINDOW, motion_floor_m=MOTION_FLOOR_M):
         self.max_stiffness_n_m = float(max_stiffness_n_m)
@@ -146,8 +147,14 @@ class SecantStiffness:
         self._n = 0
         self._k = np.zeros((3, 3))
 
-    def update(self, x, f):
-        """Add a pair; returns the new K (3, 3) (:func:`secant_add`, one compiled call)."""
+    def update(self, x, f, moved_m=math.inf):
+        """Add a pair; returns the new K (3, 3) (:func:`secant_add`, one compiled call).
+        moved_m: how far (m) the blade moved in the update the pair comes from; an update
+        that moved it less than ``motion_floor_m`` adds nothing (its force changed with time,
+        not with the position: the blade stopping after a move, whose pair sits at the move's
+        midpoint, would otherwise pair that change with half the move)."""
+        if moved_m < self.motion_floor_m:
+            return self._k.copy()
         self._n = secant_add(self._xs, self._fs, self._n, np.asarray(x, float),
                              np.asarray(f, float), self.motion_floor_m, self.ridge,
                              self.max_stiffness_n_m, self._k)
