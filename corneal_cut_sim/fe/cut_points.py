@@ -17,6 +17,7 @@ import numpy as np
 from numba import njit
 
 from corneal_cut_sim.fe.hex8 import XI
+from corneal_cut_sim.fe.mat3 import adjugate3
 
 
 class CutPoints(NamedTuple):
@@ -110,16 +111,9 @@ def natural_coordinates(xe, p, iters=25):
                 j20 += d0 * y2
                 j21 += d1 * y2
                 j22 += d2 * y2
-            c00 = j11 * j22 - j12 * j21
-            c01 = j02 * j21 - j01 * j22
-            c02 = j01 * j12 - j02 * j11
-            c10 = j12 * j20 - j10 * j22
-            c11 = j00 * j22 - j02 * j20
-            c12 = j02 * j10 - j00 * j12
-            c20 = j10 * j21 - j11 * j20
-            c21 = j01 * j20 - j00 * j21
-            c22 = j00 * j11 - j01 * j10
-            idet = 1.0 / (j00 * c00 + j01 * c10 + j02 * c20)
+            c00, c01, c02, c10, c11, c12, c20, c21, c22, det = adjugate3(
+                j00, j01, j02, j10, j11, j12, j20, j21, j22)
+            idet = 1.0 / det
             s0 = (c00 * r0 + c01 * r1 + c02 * r2) * idet
             s1 = (c10 * r0 + c11 * r1 + c12 * r2) * idet
             s2 = (c20 * r0 + c21 * r1 + c22 * r2) * idet

@@ -22,6 +22,7 @@ import numpy as np
 from numba import njit
 
 from corneal_cut_sim.fe.eig3 import eigh3
+from corneal_cut_sim.fe.mat3 import adjugate3
 
 #: FE updates the secant fits over
 SECANT_WINDOW = 8
@@ -104,21 +105,12 @@ def secant_add(xs, fs, n, x, f, motion_floor, ridge, k_max, k):
                 b[r, c] += dxr * (fs[i, c] - fs[n - 1, c])
     for r in range(3):
         a[r, r] += ridge
-    inv = np.empty((3, 3))            # the adjugate over the determinant
-    inv[0, 0] = a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]
-    inv[0, 1] = a[0, 2] * a[2, 1] - a[0, 1] * a[2, 2]
-    inv[0, 2] = a[0, 1] * a[1, 2] - a[0, 2] * a[1, 1]
-    inv[1, 0] = a[1, 2] * a[2, 0] - a[1, 0] * a[2, 2]
-    inv[1, 1] = a[0, 0] * a[2, 2] - a[0, 2] * a[2, 0]
-    inv[1, 2] = a[0, 2] * a[1, 0] - a[0, 0] * a[1, 2]
-    inv[2, 0] = a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]
-    inv[2, 1] = a[0, 1] * a[2, 0] - a[0, 0] * a[2, 1]
-    inv[2, 2] = a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]
-    det = a[0, 0] * inv[0, 0] + a[0, 1] * inv[1, 0] + a[0, 2] * inv[2, 0]
+    adj = adjugate3(a[0, 0], a[0, 1], a[0, 2], a[1, 0], a[1, 1], a[1, 2], a[2, 0], a[2, 1],
+                    a[2, 2])           # A^-1 = adj(A) / det(A)
     kk = np.empty((3, 3))             # K = (A^-1 B)^T = B^T A^-1 (A symmetric)
     for r in range(3):
-        for c in range(3):
-            kk[r, c] = (b[0, r] * inv[0, c] + b[1, r] * inv[1, c] + b[2, r] * inv[2, c]) / det
+        for j in range(3):
+            kk[r, j] = (b[0, r] * adj[j] + b[1, r] * adj[3 + j] + b[2, r] * adj[6 + j]) / adj[9]
     _bound_into(kk, k_max, k)
     return n
 
