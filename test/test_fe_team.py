@@ -46,7 +46,8 @@ def _cut(monkeypatch, threads, numba_threads):
     """Forces (N) of the blade through a plate, 0.3 mm in 5 ms samples, advance given
     `threads` while numba runs `numba_threads`; returns (solver, forces)."""
     s, _ = _plate(2e-4)
-    monkeypatch.setattr(solver_module, "advance", lambda m, d, c, _t: advance(m, d, c, threads))
+    monkeypatch.setattr(solver_module.ExplicitSolver, "_advance_call",
+                        lambda self: lambda m, d, c, _t: advance(m, d, c, threads))
     numba.set_num_threads(numba_threads)
     try:
         f = list(_insert_steps(s, 0.3e-3))

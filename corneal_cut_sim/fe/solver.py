@@ -43,6 +43,11 @@ class ExplicitSolver:
         self.model = model
         self.damping, self.adaptive_dr = float(damping), bool(adaptive_dr)
         self.dt_max, self.dt_fixed, self.safety = float(dt_max), float(dt_fixed), float(safety)
+        self._impulse0 = np.zeros(6)     # advance_on_segment's scratch: the impulse before
+        self._entry = (None, None)       # (State bundle, the compiled advance's entry point)
+        self._model_type = numba.typeof(model.arrays)
+        self._controls_type = numba.typeof(Controls(0.0, False, 1.0, 0.0, 0.9, 0.0, 1, 0.0, 1,
+                                                    True))
         self.reset()
         if self.dt_fixed > 0:
             crit = self.critical_dt()
@@ -167,8 +172,8 @@ class ExplicitSolver:
         controls = Controls(self.damping, self.adaptive_dr, self.dt_max, self.dt_fixed,
                             self.safety, float(t_end), int(max_steps), float(hold_time),
                             self.global_every, bool(land))
-        status, info = advance(self.model.arrays, self.state, controls,
-                               numba.get_num_threads())
+        status, info = self._advance_call()(self.model.arrays, self.state, controls,
+                                            numba.get_num_threads())
         if status == K.INVERTED:
             raise InstabilityError(f"element {info} inverted (det F <= 0) at t={self.time:.6g} s")
         if status == K.DT_ABOVE_STABLE:
@@ -180,6 +185,22 @@ class ExplicitSolver:
             raise InstabilityError(f"a kernel raised inside the solver's threads at "
                                    f"t={self.time:.6g} s; the state is not reliable")
         return status
+
+    def _advance_call(self):
+        """The compiled :func:`stepper.advance` for the bundles' types: its entry point, looked
+        up once per State bundle (numba's dispatcher works out the types of the 90-odd arrays
+        at every call: 12 of the 17 us a call took before it stepped, at 1,000 calls a second
+        in teleoperation), else the dispatcher (before the first compilation)."""
+        if self._entry[0] is self.state:
+            return self._entry[1]
+        if not advance.overloads:
+            return advance  # compiles at this call; looked up at the next
+        key = (self._model_type, numba.typeof(self.state), self._controls_type, numba.int64)
+        cres = advance.overloads.get(key)
+        if cres is None:
+            return advance  # a new type: the dispatcher compiles it
+        self._entry = (self.state, cres.entry_point)
+        return cres.entry_point
 
     def step(self, n=1):
         """Advance exactly n steps."""
@@ -277,6 +298,39 @@ class ExplicitSolver:
                           d.clock[K.CK_T]):
             raise FEInputError("body motion contains NaN or Inf")
 
+    def advance_on_segment(self, b, local_points, local_normals, rotation, ref0, t0, ref1, t1,
+                           t_origin=0.0):
+        """Move rigid body b along a straight segment and step towards its end; returns the
+        mean wrench (6,) of the body over the steps taken (N, N m: the impulse over them
+        divided by their length), its wrench now if no step fitted.
+
+        The body's planes are ``local_points``, ``local_normals`` (k, 3) in its own frame,
+        turned by ``rotation`` (3, 3) and carried by its reference point, which is at ref0 (3,)
+        m at time t0 and at ref1 at t1 (s since t_origin on the solver's clock): it moves at
+        (ref1 - ref0) / (t1 - t0), placed now where that line is at the current time. The
+        model then takes full stable steps towards t_origin + t1 (``advance_to(land=False)``).
+        One compiled call places the body (:func:`place_on_segment`). Raises FEInputError for
+        t1 not after t0 or a non-finite input (the state untouched), else as advance_to."""
+        lo, hi = int(self.model.body_ptr[b]), int(self.model.body_ptr[b + 1])
+        if local_points.shape != (hi - lo, 3) or local_normals.shape != (hi - lo, 3):
+            raise FEInputError(f"body {b} has {hi - lo} planes: points and normals must be "
+                               f"({hi - lo}, 3)")
+        if not t1 > t0:
+            raise FEInputError(f"segment end time {t1:.9g} s is not after its start {t0:.9g} s")
+        d = self.state
+        impulse0 = self._impulse0
+        if not place_on_segment(d.plane_p, d.plane_n, d.body_ref, d.body_v, d.body_impulse,
+                                d.clock, b, lo, local_points, local_normals, rotation, ref0,
+                                float(t0), ref1, float(t1), float(t_origin), impulse0):
+            raise FEInputError("pose or time contains NaN or Inf: the body's segment must be "
+                               "finite")
+        t_start = self.time
+        self.advance_to(t_origin + t1, land=False)
+        elapsed = self.time - t_start
+        if elapsed > 0:
+            return (d.body_impulse[b] - impulse0) / elapsed
+        return d.body_wrench[b].copy()
+
     @property
     def plane_force(self):
         """Force (N) on each rigid body, (nb, 3): a view of body_wrench."""
@@ -320,4 +374,48 @@ def place_body(plane_p, plane_n, body_ref, body_v, b, lo, points, normals, refer
     for c in range(3):
         body_ref[b, c] = reference[c] - velocity[c] * t
         body_v[b, c] = velocity[c]
+    return True
+
+
+@njit(cache=True, nogil=True)
+def planes_to_world(pts, nrm, ref, r):
+    """(ref + pts R^T, nrm R^T): planes' points and normals (k, 3) of a body's own frame in the
+    world, its frame turned by R (3, 3) and its origin at ref (3,) m."""
+    p, n = np.empty_like(pts), np.empty_like(nrm)
+    for k in range(pts.shape[0]):
+        for i in range(3):
+            p[k, i] = ref[i] + (pts[k, 0] * r[i, 0] + pts[k, 1] * r[i, 1] + pts[k, 2] * r[i, 2])
+            n[k, i] = nrm[k, 0] * r[i, 0] + nrm[k, 1] * r[i, 1] + nrm[k, 2] * r[i, 2]
+    return p, n
+
+
+@njit(cache=True, nogil=True)
+def place_on_segment(plane_p, plane_n, body_ref, body_v, body_impulse, clock, b, lo,
+                     local_p, local_n, r, ref0, t0, ref1, t1, t_origin, impulse0):
+    """Body b (planes lo.., local_p, local_n (k, 3) in its frame, turned by r (3, 3)) placed
+    on the segment from ref0 (3,) m at t0 to ref1 at t1 (s since t_origin on the clock): the
+    velocity v = (ref1 - ref0) / (t1 - t0), the reference point now ref0 + v ((t - t_origin)
+    - t0) at the clock's time t, the planes there (:func:`planes_to_world`), then
+    :func:`place_body`; impulse0 (6,) <- body_impulse[b]. Returns False, and writes nothing,
+    if an input is not finite."""
+    ok = math.isfinite(t0) and math.isfinite(t1) and math.isfinite(t_origin)
+    for c in range(3):
+        ok = ok and math.isfinite(ref0[c]) and math.isfinite(ref1[c])
+        for j in range(3):
+            ok = ok and math.isfinite(r[c, j])
+    if not ok:
+        return False
+    t = clock[K.CK_T]
+    dt = t1 - t0
+    v = np.empty(3)
+    now = np.empty(3)
+    for c in range(3):
+        v[c] = (ref1[c] - ref0[c]) / dt
+    for c in range(3):
+        now[c] = ref0[c] + v[c] * ((t - t_origin) - t0)
+    p, n = planes_to_world(local_p, local_n, now, r)
+    if not place_body(plane_p, plane_n, body_ref, body_v, b, lo, p, n, now, v, t):
+        return False
+    for k in range(6):
+        impulse0[k] = body_impulse[b, k]
     return True

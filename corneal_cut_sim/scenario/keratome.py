@@ -11,9 +11,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
-
 from corneal_cut_sim.fe.errors import FEInputError
+from corneal_cut_sim.fe.solver import planes_to_world
 
 
 @dataclass(frozen=True)
@@ -78,7 +77,8 @@ class Keratome:
     def world_planes(self, tip_position, rotation):
         """Planes in the world: tip (3,) m and rotation matrix (3, 3) of the blade frame."""
         pts, nrm = _local_planes(self)
-        return _to_world(pts, nrm, np.asarray(tip_position, float), np.asarray(rotation, float))
+        return planes_to_world(pts, nrm, np.asarray(tip_position, float),
+                               np.asarray(rotation, float))
 
     def contains(self, points, tip_position, rotation, margin=0.0):
         """Boolean (n,): points (n, 3) m inside the blade, or, with margin (m) > 0, inside the
@@ -96,17 +96,6 @@ def _local_planes(keratome):
     pts.setflags(write=False)
     nrm.setflags(write=False)
     return pts, nrm
-
-
-@njit(cache=True, nogil=True)
-def _to_world(pts, nrm, tip, r):
-    """(tip + pts R^T, nrm R^T): the local planes' points and normals (k, 3) in the world."""
-    p, n = np.empty_like(pts), np.empty_like(nrm)
-    for k in range(pts.shape[0]):
-        for i in range(3):
-            p[k, i] = tip[i] + (pts[k, 0] * r[i, 0] + pts[k, 1] * r[i, 1] + pts[k, 2] * r[i, 2])
-            n[k, i] = nrm[k, 0] * r[i, 0] + nrm[k, 1] * r[i, 1] + nrm[k, 2] * r[i, 2]
-    return p, n
 
 
 def quaternion_to_matrix(q, tol=1e-6):

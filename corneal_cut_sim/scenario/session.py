@@ -25,6 +25,8 @@ PARK_HEIGHT_M = 5e-3
 #: small elements near the limbus, far from the cut, would otherwise set the step (the
 #: whole eye's four smallest are at 0.84 of the next); 1 % of the elements gain mass.
 MASS_SCALE_QUANTILE = 0.01
+#: a half model's wrench to the whole eye's (CuttingSession._whole_eye)
+_HALF_TO_WHOLE = np.array([2.0, 0.0, 2.0, 0.0, 2.0, 0.0])
 
 
 @dataclass
@@ -91,6 +93,9 @@ class CuttingSession:
         #: the blade grown by this much (m) contains a node of any band element it has entered
         self._seed_margin = float(np.linalg.norm(xb.max(axis=1) - xb.min(axis=1), axis=1).max())
         self._seeded_rotation = None
+        self._cut_begun = False          # the cut points have been engaged (until a reset)
+        #: the blade's planes in its own frame (points, normals (k, 3)), placed at each pose
+        self._blade_planes = self.keratome.local_planes()
         self._anterior = self.mesh.facet_sets["anterior"]
         self._anterior_tris = quads_to_triangles(self.mesh.facet_nodes("anterior"))
 
@@ -107,6 +112,7 @@ class CuttingSession:
         self.tip, self.rotation = (a.copy() for a in self._initial_pose)
         self.pose_time = 0.0
         self._seeded_rotation = None
+        self._cut_begun = False
 
     def blade_inside(self, tip, rotation):
         """True if the blade at this pose contains a live tissue node (a jump into the tissue)."""
@@ -136,43 +142,45 @@ class CuttingSession:
         where the blade goes on along the new segment (:attr:`pose_time` is t). Cutting every
         interval to land on it would take ceil(interval / step) steps, a fifth more at 1 kHz on
         the whole eye. Raises FEInputError for t not after the last pose's time or a
-        non-finite pose; the state is untouched then."""
+        non-finite pose; the state is untouched then. One compiled call places the blade
+        (ExplicitSolver.advance_on_segment); the pose's checks are scalar where the cut needs
+        no seeding, so that a pose at 1 kHz costs little besides its steps."""
         tip = np.asarray(tip, float)
         rotation = np.asarray(rotation, float)
         if tip.shape != (3,) or rotation.shape != (3, 3):
             raise FEInputError("pose must be a tip (3,) and a rotation (3, 3)")
-        if not (math.isfinite(t) and np.isfinite(tip).all() and np.isfinite(rotation).all()):
-            raise FEInputError("pose or time contains NaN or Inf")
-        dt = t - self.pose_time
-        if not dt > 0:
+        if not (t > self.pose_time and math.isfinite(t)):
+            if not math.isfinite(t):
+                raise FEInputError("pose or time contains NaN or Inf")
             raise FEInputError(f"time {t:.9g} s is not after the last pose's time "
                                f"{self.pose_time:.9g} s")
-        solver = self.solver
-        t_start = solver.time
-        velocity = (tip - self.tip) / dt
-        self._seed_cut(tip, rotation)
-        # the blade now (at most a step before the last pose's time), on the new segment
-        now = self.tip + velocity * ((t_start - self._t0) - self.pose_time)
-        pts, nrm = self.keratome.world_planes(now, rotation)
-        solver.set_body_motion(0, pts, nrm, now, velocity)
-        impulse = solver.body_impulse[0]     # a view: the advance accumulates into it
-        impulse0 = impulse.copy()
-        solver.advance_to(self._t0 + t, land=False)
+        if self._needs_seed_check(rotation):
+            if not (np.isfinite(tip).all() and np.isfinite(rotation).all()):
+                raise FEInputError("pose or time contains NaN or Inf")
+            self._seed_cut(tip, rotation)
+        w = self.solver.advance_on_segment(0, *self._blade_planes, rotation, self.tip,
+                                           self.pose_time, tip, float(t), self._t0)
         self.tip, self.rotation, self.pose_time = tip, rotation, float(t)
-        elapsed = solver.time - t_start
-        return self._whole_eye((impulse - impulse0) / elapsed) if elapsed > 0 else self.wrench()
+        return self._whole_eye(w)
+
+    def _needs_seed_check(self, rotation):
+        """Whether the cut points may need seeding at this pose (:meth:`_seed_cut`): not once
+        the cut has begun in its plane, nor while the blade keeps the rotation it was seeded
+        at."""
+        if self._cut_begun or not self.model.has_cut:
+            return False
+        if self._seeded_rotation is not None and (rotation == self._seeded_rotation).all():
+            return False
+        s = self.solver
+        self._cut_begun = bool(np.any(s.cpt_gmax > 0.0) or np.any(s.cpt_cut))
+        return not self._cut_begun
 
     def _seed_cut(self, tip, rotation):
         """Seed the cut points on the blade's mid-plane (through the tip, spanned by the blade
         frame's x and y) once the blade at this pose, grown by an element's size, reaches a
         node of the incision band: the pose then gives the plane. Seeded again if the blade
-        turns before its edges have engaged a point."""
+        turns before its edges have engaged a point (called where :meth:`_needs_seed_check`)."""
         s = self.solver
-        if not self.model.has_cut or (self._seeded_rotation is not None
-                                      and (rotation == self._seeded_rotation).all()):
-            return
-        if np.any(s.cpt_gmax > 0.0) or np.any(s.cpt_cut):
-            return  # the cut has begun in its plane
         near = self.keratome.contains(s.x[self._band_nodes], tip, rotation, self._seed_margin)
         if near.any():
             s.seed_cut_plane(tip, rotation[:, 0], rotation[:, 1])
@@ -195,7 +203,7 @@ class CuttingSession:
         carries half of F_x, F_z and M_y and none of the rest."""
         w = np.array(w, dtype=float)
         if self.cfg.half:
-            w = w * np.array([2.0, 0.0, 2.0, 0.0, 2.0, 0.0])
+            w *= _HALF_TO_WHOLE
         return w
 
     @property
