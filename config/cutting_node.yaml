@@ -53,7 +53,7 @@
     output_ramp_s: 0.1                      # teleop: time the wrench takes to fade to zero on stale input or a solver fault, and back after recovery or a reset (s)
     executor_priority: 10                   # teleop, node process: SCHED_FIFO priority of the executor thread (the answering path) where the OS grants it; 0 = normal scheduling
     max_stiffness_n_m: 2000.0               # teleop: bound on the local model's stiffness: the eigenvalues of dF/dx are clipped to [-this, 0] (N/m)
-    fe_update_max_s: 0.005                  # teleop: model time one FE update covers at most; an FE slower than real time moves the blade to the newest pose in this time (the model is rate-independent) and stays about one update behind the hand (s)
+    fe_update_max_poses: 2.0                # teleop: model time one FE update covers at most, in the client's pose intervals (the stamps' running mean gap); an FE slower than real time moves the blade to the newest pose in this time (the model is rate-independent) and stays about this many poses behind the hand
     queue_capacity: 100                     # exact: poses waiting for the solver before new ones are rejected (queue_full)
     solver_threads: 0                       # numba threads of the FE step; 0 = numba's default (one per core)
     marker_rate_hz: 20.0                    # rate of /cornea/markers; 0 = off (Hz)

@@ -258,10 +258,11 @@ PARAMETERS = {p.name: p for p in (
               "scheduling", "-", (0, 99)),
     Parameter("max_stiffness_n_m", 2000.0, "teleop: bound on the local model's stiffness: "
               "the eigenvalues of dF/dx are clipped to [-this, 0]", "N/m", (0.0, 1e6)),
-    Parameter("fe_update_max_s", 0.005, "teleop: model time one FE update covers at most; an "
-              "FE slower than real time moves the blade to the newest pose in this time (the "
-              "model is rate-independent) and stays about one update behind the hand", "s",
-              (1e-4, 1.0)),
+    Parameter("fe_update_max_poses", 2.0, "teleop: model time one FE update covers at most, "
+              "in the client's pose intervals (the stamps' running mean gap); an FE slower "
+              "than real time moves the blade to the newest pose in this time (the model is "
+              "rate-independent) and stays about this many poses behind the hand", "-",
+              (1.0, 1000.0)),
     # threading and rates
     Parameter("queue_capacity", 100, "exact: poses waiting for the solver before new ones "
               "are rejected (queue_full)", "-", (1, 100000)),

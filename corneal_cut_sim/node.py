@@ -641,10 +641,10 @@ class CuttingCore:
                     setattr(self.gate, gate_keys[prm.name],
                             float(interface.PARAMETERS[prm.name].to_si(prm.value)))
                     self.p[prm.name] = prm.value
-                elif prm.name == "fe_update_max_s":
+                elif prm.name == "fe_update_max_poses":
                     self.p[prm.name] = prm.value
                     if self.teleop is not None:
-                        self.teleop.worker.max_update_s = float(prm.value)
+                        self.teleop.worker.max_update_poses = float(prm.value)
                 elif prm.name in guard_keys:
                     self.p[prm.name] = prm.value
                     if self.teleop is not None:

@@ -232,10 +232,10 @@ def sample(k, z=None):
     return PoseSample(1_000_000_000 + k * DT_NS, "eye", np.array([0.0, 0.0, z]), Q_DOWN, 0)
 
 
-def make_core(session, max_update_s=0.1, **guard):
+def make_core(session, max_update_poses=100.0, **guard):
     lock = threading.Lock()
     faults = []
-    worker = FEWorker(session, lock, SecantStiffness(2000.0), max_update_s,
+    worker = FEWorker(session, lock, SecantStiffness(2000.0), max_update_poses,
                       on_fault=faults.append, keep_history=True).start()
     g = make_guard(max_force_step_n=10.0, **guard)
     core = TeleopCore(PoseGate(), worker, g)
@@ -278,15 +278,43 @@ def test_latest_pose_wins_and_every_pose_is_answered():
         core.worker.stop()
 
 
-def test_update_interval_is_capped_by_max_update():
+def sample_at(k, period_ns):
+    """Pose k of a client at one pose per period_ns, going down at 1 mm/s."""
+    return PoseSample(1_000_000_000 + k * period_ns, "eye",
+                      np.array([0.0, 0.0, Z0 - 1e-3 * k * period_ns * 1e-9]), Q_DOWN, 0)
+
+
+def test_update_interval_is_capped_in_pose_intervals():
+    """An update covers at most max_update_poses of the client's pose intervals (a running
+    mean of the stamps' gaps; a gap counts at most 4x the mean): after poses 1 ms apart,
+    a pose 26 ms later is reached in 2 x 1.375 ms of model time."""
     s = FakeSession()
-    core, _ = make_core(s, max_update_s=0.005)
+    core, _ = make_core(s, max_update_poses=2.0)
     try:
-        core.answer(sample(0))
-        wait_until(lambda: core.worker.updates == 1, "the placed blade")
-        core.answer(sample(20))
-        wait_until(lambda: core.worker.updates == 2, "the step")
-        assert core.worker.history[-1][0] == pytest.approx(0.005)
+        for k in range(5):
+            core.answer(sample(k))
+            wait_until(lambda: core.worker.updates == k + 1, f"pose {k}")
+        assert core.worker.max_update_s == pytest.approx(2e-3)
+        core.answer(sample(30))
+        wait_until(lambda: core.worker.updates == 6, "the step")
+        assert core.worker.history[-1][0] - core.worker.history[-2][0] == pytest.approx(2.75e-3)
+    finally:
+        core.worker.stop()
+
+
+def test_a_slower_client_keeps_its_stamp_gaps():
+    """At 200 Hz the cap is 10 ms: an FE that keeps up steps each 5 ms gap in full."""
+    s = FakeSession()
+    core, _ = make_core(s, max_update_poses=2.0)
+    try:
+        for k in range(6):
+            core.answer(sample_at(k, 5_000_000))
+            wait_until(lambda: core.worker.updates == k + 1, f"pose {k}")
+        t = [h[0] for h in core.worker.history]
+        assert t == pytest.approx([5e-3 * k for k in range(6)])
+        assert core.worker.max_update_s == pytest.approx(10e-3)
+        core.reset()
+        assert core.worker.max_update_s == math.inf       # a new client's interval, unknown
     finally:
         core.worker.stop()
 

@@ -6,6 +6,10 @@
 * fidelity: that 1 kHz stream against the exact replay of the same poses (each stepped by the
   FE, the same session reset), RMS of the force difference and the largest change of the
   stream at the poses where a new local model arrived;
+* the same fidelity on a virtual clock (:func:`virtual_fidelity`): the real FE, worker,
+  estimator and guard, each update lasting its steps at the exact replay's measured cost per
+  step over an FE speed factor: the design's fidelity as a function of the FE's speed, free of
+  the host's speed from minute to minute;
 * over DDS (:mod:`corneal_cut_sim.bags.haptic_client`, the ROS side): the node as its own
   process (mode teleop); this process publishes the insertion at 1 kHz stamped with the wall
   clock and takes the latency at the wrench's arrival;
@@ -15,6 +19,7 @@ Placement: the FE worker on numba's threads, unpinned; the answering path (this 
 the node's executor) at SCHED_FIFO where the OS grants it (see
 :mod:`corneal_cut_sim.haptic.placement`).
 """
+import contextlib
 import math
 import os
 import threading
@@ -101,10 +106,8 @@ def _session(progress):
     return cfg, session
 
 
-def in_process(session, cfg, seconds, progress, time_scale=1.0):
-    """The answering path at 1 kHz with the FE loaded; returns (report dict, stream arrays).
-    time_scale < 1 sends the same poses (same stamps) slower in wall time: an FE at real-time
-    factor time_scale then keeps up as one at RTF 1 would with real-time input."""
+def in_process(session, cfg, seconds, progress):
+    """The answering path at 1 kHz with the FE loaded; returns (report dict, stream arrays)."""
     from corneal_cut_sim import interface
     from corneal_cut_sim.haptic import placement
     from corneal_cut_sim.haptic.teleop import make_teleop
@@ -121,12 +124,11 @@ def in_process(session, cfg, seconds, progress, time_scale=1.0):
     lat, out, version = np.zeros(n), np.zeros((n, 6)), np.full(n, -1)
     stamp0 = 1_000_000_000_000
     dt_ns = int(round(1e9 / RATE_HZ))
-    what = "1 kHz in process" if time_scale == 1.0 else f"in process at {time_scale:.3g}x"
-    bar = progress.bar(n, f"bench --haptic: {what}", unit="pose")
+    bar = progress.bar(n, "bench --haptic: 1 kHz in process", unit="pose")
     cpu = CpuMeter().start()
     t0 = time.perf_counter()
     for k in range(n):
-        pace(t0 + k / RATE_HZ / time_scale)
+        pace(t0 + k / RATE_HZ)
         t_in = time.perf_counter_ns()
         _, w, m = core.answer(PoseSample(stamp0 + k * dt_ns, "eye", tips[k], quat, t_in))
         lat[k] = (time.perf_counter_ns() - t_in) * 1e-9
@@ -146,7 +148,7 @@ def in_process(session, cfg, seconds, progress, time_scale=1.0):
         placement.normal_priority()  # the replay that follows runs on this thread
     (_, _, _), (n_upd, model_s, wall_s) = worker.take_window()
     p50, p99, pmax = percentiles_ms(lat)
-    rep = {"poses": n, "answered": core.answered, "seconds": wall, "time_scale": time_scale,
+    rep = {"poses": n, "answered": core.answered, "seconds": wall,
            "latency_p50_ms": p50, "latency_p99_ms": p99, "latency_max_ms": pmax,
            "fe_updates": n_upd, "fe_update_rate_hz": n_upd / wall if wall > 0 else math.nan,
            "fe_real_time_factor": model_s / wall_s if wall_s > 0 else math.nan,
@@ -163,18 +165,109 @@ def exact_replay(session, stream, progress):
     n = len(tips)
     exact = np.zeros((n, 6))
     bar = progress.bar(n, "bench --haptic: exact replay of the same poses", unit="pose")
+    from corneal_cut_sim.fe.kernels import CK_STEPS
     cpu = CpuMeter().start()
     t0 = time.perf_counter()
     session.place_blade(tips[0], rot)
     exact[0] = session.wrench()
+    steps0 = session.solver.clock[CK_STEPS]
     for k in range(1, n):
         exact[k] = session.advance_to_pose(k / RATE_HZ, tips[k], rot)
         bar.update(1)
     wall = time.perf_counter() - t0
+    steps = int(session.solver.clock[CK_STEPS] - steps0)
     cpu_pct = cpu.stop()
     bar.close()
     return exact, {"exact_real_time_factor": (n - 1) / RATE_HZ / wall,
+                   "exact_steps": steps, "exact_step_s": wall / max(steps, 1),
                    "cpu_percent_per_core": cpu_pct}
+
+
+#: virtual clock: an update's cost besides its steps (s): the worker, the estimator and the
+#: placement, measured live at 1 kHz on the whole eye (median 81-84 us, p90 104-166 us)
+VIRTUAL_OVERHEAD_S = 1e-4
+#: virtual clock: the FE's speeds, as factors of the exact replay's speed per step
+VIRTUAL_SPEEDS = (1.2, 1.0, 0.8, 0.6)
+
+
+def virtual_stream(session, tips, rot, worker, update_cost_s, rate_hz=RATE_HZ, guard=None):
+    """The teleop stream of poses tips (n, 3) m (rotation rot (3, 3)) at rate_hz on a virtual
+    clock, deterministic: the FE worker's updates (``worker._update``: the real session,
+    estimator and local model) run in this thread; an update lasts update_cost_s() s of
+    virtual time (called after it); the worker takes the newest pose that has arrived when
+    it is free (latest pose wins); each pose is answered on arrival from the newest local model
+    published by then, through an OutputGuard of the node's defaults (or guard). Returns the
+    stream dict of :func:`in_process` (out, version, tips, rot) and the number of updates."""
+    from scipy.spatial.transform import Rotation
+    from corneal_cut_sim import interface
+    from corneal_cut_sim.haptic.guard import OutputGuard
+    from corneal_cut_sim.node_checks import AcceptedPose, PoseSample
+    if guard is None:
+        d = {k: p.default for k, p in interface.PARAMETERS.items()}
+        guard = OutputGuard(d["max_force_n"], d["max_force_step_n"], d["stale_timeout_s"],
+                            d["output_ramp_s"])
+    n, period = len(tips), 1.0 / rate_hz
+    quat = Rotation.from_matrix(rot).as_quat()
+    stamp0, dt_ns = 1_000_000_000_000, int(round(1e9 / rate_hz))
+    poses = [AcceptedPose(PoseSample(stamp0 + k * dt_ns, "eye", tips[k], quat), k * period,
+                          tips[k], rot, k == 0) for k in range(n)]
+    session.reset()
+    published = []                   # (virtual time s, LocalModel)
+    t, last, arrived = 0.0, -1, -1
+    while last < n - 1:
+        newest = min(n - 1, int(math.floor(t / period + 1e-9)))
+        for k in range(arrived + 1, newest + 1):
+            worker._note_gap(poses[k])   # as FEWorker.submit does on each arrival
+        arrived = max(arrived, newest)
+        if newest <= last:           # idle until the next pose arrives
+            t = (last + 1) * period
+            continue
+        k = 0 if last < 0 else newest
+        worker._update(poses[k])
+        t += update_cost_s()
+        last = k
+        published.append((t, worker.model))
+    out, version = np.zeros((n, 6)), np.full(n, -1)
+    j, model = 0, None
+    for k in range(n):
+        while j < len(published) and published[j][0] <= k * period:
+            model = published[j][1]
+            j += 1
+        out[k] = guard.output(model.evaluate(tips[k]) if model is not None else None,
+                              k * period)
+        version[k] = -1 if model is None else model.version
+    return {"out": out, "version": version, "tips": tips, "rot": rot}, len(published)
+
+
+def virtual_fidelity(session, stream, exact, step_s, speeds=VIRTUAL_SPEEDS,
+                     overhead_s=VIRTUAL_OVERHEAD_S, progress=None):
+    """Fidelity (:func:`fidelity`) of the teleop stream of the stream's poses on a virtual clock
+    (:func:`virtual_stream`), for an FE whose steps take step_s / speed s each (step_s the
+    exact replay's measured wall time per step) and overhead_s per update besides, against
+    the exact replay; one dict per speed (speed, updates, rms_n, ...)."""
+    import threading
+    from corneal_cut_sim import interface
+    from corneal_cut_sim.fe.kernels import CK_STEPS
+    from corneal_cut_sim.haptic.fe_worker import FEWorker
+    from corneal_cut_sim.haptic.local_model import SecantStiffness
+    d = {k: p.default for k, p in interface.PARAMETERS.items()}
+    clock = session.solver.clock
+    rows = []
+    for speed in speeds:
+        worker = FEWorker(session, threading.Lock(), SecantStiffness(d["max_stiffness_n_m"]),
+                          d["fe_update_max_poses"])
+        steps = [clock[CK_STEPS]]
+
+        def cost():
+            s0, steps[0] = steps[0], clock[CK_STEPS]
+            return (steps[0] - s0) * step_s / speed + overhead_s
+        what = f"bench --haptic: virtual clock, FE at {speed:g}x"
+        with progress.stage(what) if progress is not None else contextlib.nullcontext():
+            v_stream, updates = virtual_stream(session, stream["tips"], stream["rot"], worker,
+                                               cost)
+        rows.append(dict(fidelity(v_stream, exact), speed=speed, fe_updates=updates,
+                         step_us=1e6 * step_s / speed))
+    return rows
 
 
 def fidelity(stream, exact):
@@ -214,30 +307,26 @@ def histogram_png(path, inproc_s, dds_s):
     plt.close(fig)
 
 
-def run(seconds=1.0, dds_seconds=2.0, png="bench_haptic.png", progress=None, emulate=True):
-    """All phases; returns the report dict (latency arrays left out). emulate: also the
-    fidelity with the input slowed to the FE's speed (the FE at RTF 1, emulated)."""
+def run(seconds=1.0, dds_seconds=2.0, png="bench_haptic.png", progress=None,
+        virtual_speeds=True):
+    """All phases; returns the report dict (latency arrays left out). virtual_speeds: also the
+    fidelity on a virtual clock at the FE speeds VIRTUAL_SPEEDS (:func:`virtual_fidelity`)."""
     if progress is None:
         from corneal_cut_sim import progress
     cfg, session = _session(progress)
     inproc, stream = in_process(session, cfg, seconds, progress)
     exact, replay = exact_replay(session, stream, progress)
     fid = dict(fidelity(stream, exact), **replay)
-    # the same poses slowed to the FE's measured speed: the fidelity of the design once the FE
-    # keeps up (RTF 1), measured before it does
-    scale = 0.8 * inproc["fe_real_time_factor"]
-    matched = {}
-    if emulate and math.isfinite(scale) and 0 < scale < 1:
-        m_rep, m_stream = in_process(session, cfg, seconds, progress, time_scale=scale)
-        matched = dict(fidelity(m_stream, exact), time_scale=scale,
-                       fe_updates=m_rep["fe_updates"],
-                       fe_real_time_factor=m_rep["fe_real_time_factor"])
+    # the design's fidelity as a function of the FE's speed, free of the host's minute-to-
+    # minute speed: the same poses on a virtual clock
+    virtual = virtual_fidelity(session, stream, exact, replay["exact_step_s"],
+                               progress=progress) if virtual_speeds else []
     from corneal_cut_sim.bags.haptic_client import over_dds
     dds = over_dds(cfg, dds_seconds, progress) if dds_seconds > 0 else {}
     dds_lat = dds.pop("latency_s", [])
     if png:
         histogram_png(png, stream["latency_s"], dds_lat)
-    return {"in_process": inproc, "fidelity": fid, "fidelity_fe_keeping_up": matched,
+    return {"in_process": inproc, "fidelity": fid, "fidelity_virtual_clock": virtual,
             "dds": dds, "png": str(png) if png else None,
             "load_average": os.getloadavg(), "goals": GOALS}
 
@@ -262,12 +351,12 @@ def format_report(r):
         f" N (goal <= {g['update_jump_n']:g} N); peak exact {f['exact_peak_n']:.4f} N, teleop "
         f"{f['teleop_peak_n']:.4f} N; exact replay RTF {f['exact_real_time_factor']:.3g}",
     ]
-    mt = r.get("fidelity_fe_keeping_up")
-    if mt:
+    for v in r.get("fidelity_virtual_clock") or []:
         lines.append(
-            f"  fidelity, input slowed to {mt['time_scale']:.3g}x (the FE keeping up, as at RTF 1"
-            f"): RMS {mt['rms_n']:.4f} N, max {mt['max_n']:.4f} N; largest change at an FE "
-            f"update {mt['update_jump_max_n']:.4f} N; {mt['fe_updates']} FE updates")
+            f"  virtual clock FE at {v['speed']:g}x the replay's speed ({v['step_us']:.0f} us a "
+            f"step, {VIRTUAL_OVERHEAD_S * 1e6:.0f} us an update besides): {v['fe_updates']} "
+            f"updates, RMS {v['rms_n']:.4f} N, largest change at an update "
+            f"{v['update_jump_max_n']:.4f} N")
     if d.get("error"):
         lines.append(f"  over DDS     {d['error']}")
     elif d:

@@ -15,11 +15,11 @@ from corneal_cut_sim.node_checks import PoseRejected
 
 def make_teleop(session, lock, gate, p, **worker_options):
     """A TeleopCore over session from the node's parameter values p (dict: max_stiffness_n_m,
-    fe_update_max_s, solver_threads, max_force_n, max_force_step_n, stale_timeout_s,
+    fe_update_max_poses, solver_threads, max_force_n, max_force_step_n, stale_timeout_s,
     output_ramp_s; solver_threads 0: numba's default, see placement); its FE worker started.
     worker_options go to :class:`FEWorker` (after_update, on_fault, keep_history)."""
     worker = FEWorker(session, lock, SecantStiffness(p["max_stiffness_n_m"]),
-                      p["fe_update_max_s"], solver_threads=p["solver_threads"],
+                      p["fe_update_max_poses"], solver_threads=p["solver_threads"],
                       **worker_options)
     guard = OutputGuard(p["max_force_n"], p["max_force_step_n"], p["stale_timeout_s"],
                         p["output_ramp_s"])
