@@ -30,7 +30,8 @@ def test_scenario_rtf_table_format():
 
 def test_bench_haptic_json_structure(capsys, tmp_path):
     """bench --haptic on a 50 ms insertion: every pose answered in process and over DDS, the
-    figures present, the histogram written (the speed itself is measured, not tested)."""
+    figures present (the virtual clock's at each FE speed), the histogram written (the speed
+    itself is measured, not tested)."""
     png = tmp_path / "h.png"
     assert main(["bench", "--haptic", "--json", "--haptic-s", "0.05", "--png", str(png)]) == 0
     r = json.loads(capsys.readouterr().out)["haptic"]
@@ -39,6 +40,10 @@ def test_bench_haptic_json_structure(capsys, tmp_path):
     assert i["fe_updates"] >= 1 and len(i["cpu_percent_per_core"]) >= 1
     assert f["rms_n"] >= 0 and f["exact_real_time_factor"] > 0
     assert d["poses"] == 51 and d["answered"] + d["unanswered"] == 51 and d["answered"] > 0
+    v = r["fidelity_virtual_clock"]
+    assert [row["speed"] for row in v] == [1.2, 1.0, 0.8, 0.6]
+    assert all(row["rms_n"] >= 0 and row["fe_updates"] >= 1 for row in v)
+    assert v[0]["step_us"] < v[-1]["step_us"]          # slower FE: longer steps
     assert png.stat().st_size > 1000
 
 

@@ -355,3 +355,36 @@ def test_solver_fault_gives_zero_and_fault_reset_recovers():
         assert s.calls[-1][0] == "place"
     finally:
         core.worker.stop()
+
+
+def _lag_on_virtual_clock(max_update_poses, speed=0.5, n=400):
+    """On the virtual clock, an FE whose update lasts the model time it covers over speed, plus
+    0.1 ms: (how many poses each answer's model is behind the answered pose (n,), the model
+    time of each update (s), the number of updates)."""
+    from corneal_cut_sim.haptic.bench import virtual_stream
+    s = FakeSession()
+    worker = FEWorker(s, threading.Lock(), SecantStiffness(2000.0), max_update_poses,
+                      keep_history=True)
+    tips = np.array([[0.0, 0.0, Z0 - 1e-6 * k] for k in range(n)])   # 1 mm/s at 1 kHz
+    rot = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
+
+    def cost():
+        h = worker.history
+        return (h[-1][0] - h[-2][0] if len(h) > 1 else 0.0) / speed + 1e-4
+    stream, updates = virtual_stream(s, tips, rot, worker, cost)
+    # the model of version v stepped history[v]'s pose; its index from the tip's depth
+    stepped = np.array([round((Z0 - h[1][2]) * 1e6) for h in worker.history])
+    v = stream["version"]
+    lag = np.where(v >= 0, np.arange(n) - stepped[np.maximum(v, 0)], 0)
+    return lag, np.diff([h[0] for h in worker.history]), updates
+
+
+def test_on_a_virtual_clock_the_cap_bounds_the_lag_of_a_slow_fe():
+    """An FE at half real time: with the cap of 2 pose intervals each update covers 2 ms of
+    model time and lasts 4.1 ms, so an answer's model is at most two updates behind the hand
+    (9 poses); without a cap the updates grow, and so does the lag."""
+    lag, dts, updates = _lag_on_virtual_clock(2.0)
+    assert dts.max() == pytest.approx(2e-3) and updates > 80
+    assert lag.max() <= 9
+    lag_free, dts_free, _ = _lag_on_virtual_clock(1000.0)
+    assert dts_free.max() > 50e-3 and lag_free.max() > 100
