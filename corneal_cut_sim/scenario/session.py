@@ -43,6 +43,12 @@ class Surface:
     von_mises_pa: np.ndarray
 
 
+def turned_less(r0, r1, trace_min):
+    """Whether rotation r1 (3, 3) is within an angle a of r0: trace(r0^T r1) = 1 + 2 cos(angle)
+    >= trace_min = 1 + 2 cos(a)."""
+    return float(np.vdot(r0, r1)) >= trace_min
+
+
 def quads_to_triangles(quads):
     """(nq, 4) quads -> (2 nq, 3) triangles with the same orientation."""
     quads = np.asarray(quads)
@@ -92,6 +98,13 @@ class CuttingSession:
         xb = self.mesh.nodes[self.mesh.elems[band]]
         #: the blade grown by this much (m) contains a node of any band element it has entered
         self._seed_margin = float(np.linalg.norm(xb.max(axis=1) - xb.min(axis=1), axis=1).max())
+        # a turn of the blade below this angle moves the seeded plane by less than 5 % of the
+        # blade's half-thickness anywhere in the band: the points stay seeded (a hand's jitter
+        # must not seed them at every pose, 20 ms each on the whole eye)
+        xb = xb.reshape(-1, 3)
+        extent = float(np.linalg.norm(xb.max(axis=0) - xb.min(axis=0)))
+        self._reseed_angle = 0.05 * 0.5 * self.keratome.thickness_m / extent
+        self._reseed_trace = 1.0 + 2.0 * math.cos(self._reseed_angle)
         self._seeded_rotation = None
         self._cut_begun = False          # the cut points have been engaged (until a reset)
         #: the blade's planes in its own frame (points, normals (k, 3)), placed at each pose
@@ -165,11 +178,12 @@ class CuttingSession:
 
     def _needs_seed_check(self, rotation):
         """Whether the cut points may need seeding at this pose (:meth:`_seed_cut`): not once
-        the cut has begun in its plane, nor while the blade keeps the rotation it was seeded
-        at."""
+        the cut has begun in its plane, nor while the blade stays within ``_reseed_angle`` of
+        the rotation it was seeded at."""
         if self._cut_begun or not self.model.has_cut:
             return False
-        if self._seeded_rotation is not None and (rotation == self._seeded_rotation).all():
+        if self._seeded_rotation is not None and turned_less(self._seeded_rotation, rotation,
+                                                             self._reseed_trace):
             return False
         s = self.solver
         self._cut_begun = bool(np.any(s.cpt_gmax > 0.0) or np.any(s.cpt_cut))
@@ -179,7 +193,8 @@ class CuttingSession:
         """Seed the cut points on the blade's mid-plane (through the tip, spanned by the blade
         frame's x and y) once the blade at this pose, grown by an element's size, reaches a
         node of the incision band: the pose then gives the plane. Seeded again if the blade
-        turns before its edges have engaged a point (called where :meth:`_needs_seed_check`)."""
+        turns by more than ``_reseed_angle`` before its edges have engaged a point (called where
+        :meth:`_needs_seed_check`)."""
         s = self.solver
         near = self.keratome.contains(s.x[self._band_nodes], tip, rotation, self._seed_margin)
         if near.any():
