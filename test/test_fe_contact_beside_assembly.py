@@ -28,7 +28,7 @@ def _sequential(m, d, c):
         n_deleted = S.failure(m, d)
         t = d.clock[CK_T]
         S.keep_damage(d, c.global_every, n_deleted)
-        num, den, w_ext_old = S.assemble(m, d, min(t, c.hold_time), sums, team)
+        num, den, w_ext_old = S.assemble(m, d, min(t, c.hold_time), sums)
         hit, rigid, n_runs = S.contact(m, d, t)
         S.add_contact_forces(m, d, rigid, n_runs)
         lam_inc = num / den if den > 0.0 else 0.0

@@ -10,9 +10,7 @@ assembly, one on each of two threads) -> the global stable-step estimate -> stab
 damping alpha, fixed or adaptive dynamic relaxation by Underwood's Rayleigh quotient;
 prescribed dofs and reactions; energies and x^{n+1} = x^n + dt v^{n+1/2}). On more than one
 thread a model of one-point elements runs the whole call in one parallel region, a team of two
-threads whose parallel phases are jobs (:mod:`team`, :func:`advance`): the element kernel's
-runs, and the blocks of the nodal passes (models of NODAL_PARALLEL_MIN nodes and more) or the
-assembly beside the contact.
+threads whose parallel phases are jobs (:mod:`team`, :func:`advance`).
 """
 import math
 
@@ -27,9 +25,9 @@ from corneal_cut_sim.fe.kernels import (CK_ALPHA, CK_DT, CK_DTCRIT, CK_GS_LAM, C
                                         add_rigid_contact, check_breach, delete_failed,
                                         element_forces, interp)
 from corneal_cut_sim.fe.material import P_G0
-from corneal_cut_sim.fe.team import (ELEMENTS, FAULT, MAX_ITEMS, ON, PROBE, ROLE, STOP,
-                                     atomic_add, atomic_store, claim, element_item, element_job,
-                                     finish, new_team, next_job, post, wait_done)
+from corneal_cut_sim.fe.team import (ELEMENTS, FAULT, ON, PROBE, ROLE, STOP, atomic_add,
+                                     atomic_store, claim, element_item, element_job, finish,
+                                     new_team, next_job, post, wait_done)
 from corneal_cut_sim.fe.viscoelastic import stiffening_bound, viscoelastic_forces
 
 
@@ -143,40 +141,24 @@ def _gather_serial(fe, node_ptr, node_slot, mass, dx_prev, f_int, f_nodal, lam, 
     return num, den, w
 
 
-@njit(cache=True, inline="always")
-def _gather_block(b, fe_rows, node_ptr, node_slot, mass, dx_prev, f_int, f_nodal, lam, f_ext):
-    """_gather_node over block b (NODE_BLOCK nodes). Returns its (num, den, w)."""
-    num = den = w = 0.0
-    for n in range(b * NODE_BLOCK, min(mass.shape[0], (b + 1) * NODE_BLOCK)):
-        num, den, w = _gather_node(n, fe_rows, node_ptr, node_slot, mass, dx_prev, f_int,
-                                   f_nodal, lam, f_ext, num, den, w)
-    return num, den, w
-
-
 @njit(cache=True, parallel=True)
 def _gather_blocks(fe, node_ptr, node_slot, mass, dx_prev, f_int, f_nodal, lam, f_ext, sums):
-    """_gather_block over the blocks in parallel; sums (nblocks, _N_SUMS) scratch. Returns
-    (num, den, w), the blocks' sums added in block order (_add_block_sums)."""
+    """_gather_node over blocks of NODE_BLOCK nodes in parallel; sums (nblocks, _N_SUMS)
+    scratch. Returns (num, den, w), the blocks' sums added in block order."""
     fe_rows = fe.reshape((fe.shape[0] * 8, 3))
+    nn = mass.shape[0]
     for b in prange(sums.shape[0]):
-        sums[b, 0], sums[b, 1], sums[b, 2] = _gather_block(b, fe_rows, node_ptr, node_slot, mass,
-                                                           dx_prev, f_int, f_nodal, lam, f_ext)
-    r = _add_block_sums(sums, sums.shape[0])
-    return r[0], r[1], r[2]
-
-
-@njit(cache=True)
-def _add_block_sums(sums, nblocks):
-    """The first _N_SUMS columns of sums' rows 0 .. nblocks - 1 added in block order (the
-    same bits on any thread count)."""
-    pv = pbc = w = ke = wbc = 0.0
-    for b in range(nblocks):
-        pv += sums[b, 0]
-        pbc += sums[b, 1]
+        num = den = w = 0.0
+        for n in range(b * NODE_BLOCK, min(nn, (b + 1) * NODE_BLOCK)):
+            num, den, w = _gather_node(n, fe_rows, node_ptr, node_slot, mass, dx_prev, f_int,
+                                       f_nodal, lam, f_ext, num, den, w)
+        sums[b, 0], sums[b, 1], sums[b, 2] = num, den, w
+    num = den = w = 0.0
+    for b in range(sums.shape[0]):
+        num += sums[b, 0]
+        den += sums[b, 1]
         w += sums[b, 2]
-        ke += sums[b, 3]
-        wbc += sums[b, 4]
-    return pv, pbc, w, ke, wbc
+    return num, den, w
 
 
 @njit(cache=True)
@@ -213,33 +195,26 @@ def _move_serial(X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_int, dt, dt_av
     return (0.0 + s0) + pv, (0.0 + s1) + pbc, (0.0 + s2) + w, (0.0 + s3) + ke, (0.0 + s4) + wbc
 
 
-@njit(cache=True, inline="always")
-def _move_block(b, X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_int, dt, dt_avg, alpha, c1,
-                c2, x, v, v_old, dx_prev, react):
-    """_move_node over block b (NODE_BLOCK nodes). Returns its (pv, pbc, w, ke, wbc)."""
-    pv = pbc = w = ke = wbc = 0.0
-    for n in range(b * NODE_BLOCK, min(mass.shape[0], (b + 1) * NODE_BLOCK)):
-        pv, pbc, w, ke, wbc = _move_node(n, X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_int,
-                                         dt, dt_avg, alpha, c1, c2, x, v, v_old, dx_prev, react,
-                                         pv, pbc, w, ke, wbc)
-    return pv, pbc, w, ke, wbc
-
-
 @njit(cache=True, parallel=True)
 def _move_blocks(X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_int, dt, dt_avg, alpha, c1,
                  c2, x, v, v_old, dx_prev, react, sums):
-    """_move_block over the blocks in parallel (see _gather_blocks)."""
+    """_move_node over blocks of NODE_BLOCK nodes in parallel (see _gather_blocks)."""
+    nn = mass.shape[0]
     for b in prange(sums.shape[0]):
-        sums[b, 0], sums[b, 1], sums[b, 2], sums[b, 3], sums[b, 4] = _move_block(
-            b, X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_int, dt, dt_avg, alpha, c1, c2,
-            x, v, v_old, dx_prev, react)
-    return _add_block_sums(sums, sums.shape[0])
-
-
-@njit(cache=True)
-def node_blocks(nn):
-    """Blocks of NODE_BLOCK nodes the nodal passes of nn nodes run in (0: serially)."""
-    return (nn + NODE_BLOCK - 1) // NODE_BLOCK if nn >= NODAL_PARALLEL_MIN else 0
+        pv = pbc = w = ke = wbc = 0.0
+        for n in range(b * NODE_BLOCK, min(nn, (b + 1) * NODE_BLOCK)):
+            pv, pbc, w, ke, wbc = _move_node(n, X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext,
+                                             f_int, dt, dt_avg, alpha, c1, c2, x, v, v_old,
+                                             dx_prev, react, pv, pbc, w, ke, wbc)
+        sums[b, 0], sums[b, 1], sums[b, 2], sums[b, 3], sums[b, 4] = pv, pbc, w, ke, wbc
+    pv = pbc = w = ke = wbc = 0.0
+    for b in range(sums.shape[0]):
+        pv += sums[b, 0]
+        pbc += sums[b, 1]
+        w += sums[b, 2]
+        ke += sums[b, 3]
+        wbc += sums[b, 4]
+    return pv, pbc, w, ke, wbc
 
 
 # -- the phases of a step: m ModelArrays (read-only), d State (updated in place), c Controls --
@@ -281,26 +256,18 @@ def failure(m, d):
 
 
 @njit(cache=True)
-def assemble(m, d, t_load, sums, team):
+def assemble(m, d, t_load, sums):
     """Assembly and external loads, one pass over the nodes: f_int (nn, 3) from the element
     forces, f_ext <- the nodal loads, then the follower pressure, scaled by the load amplitude
-    at t_load (s). sums: the blocks' scratch (see NODE_BLOCK; empty for a serial pass); with
-    the team's jobs on, the blocks are a job and their sums the team's res rows.
+    at t_load (s). sums: the blocks' scratch (see NODE_BLOCK; empty for a serial pass).
     Returns (num, den): the Rayleigh quotient's terms of the last increment (dx . (f_int -
     the last f_int) N m, dx . M dx kg m^2), and the work term f_ext . dx_prev (J) of the
     loads replaced."""
     if sums.shape[0] == 0:
         return _assemble_serial(m, d, t_load)
     lam = interp(t_load, m.load_t, m.load_v)
-    if team[0][ON] != 0:
-        ctl, res, args = team
-        args[0] = lam
-        _run_job(m, d, team, GATHER_BLOCKS, block_items(sums.shape[0]))
-        r = _add_block_sums(res, sums.shape[0])
-        num, den, w_old = r[0], r[1], r[2]
-    else:
-        num, den, w_old = _gather_blocks(d.fe, m.node_ptr, m.node_slot, d.mass, d.dx_prev,
-                                         d.f_int, m.f_nodal, lam, d.f_ext, sums)
+    num, den, w_old = _gather_blocks(d.fe, m.node_ptr, m.node_slot, d.mass, d.dx_prev, d.f_int,
+                                     m.f_nodal, lam, d.f_ext, sums)
     add_follower_pressure(d.x, m.facets, m.facet_elem, m.facet_p, lam, d.alive, d.f_ext)
     return num, den, w_old
 
@@ -396,26 +363,9 @@ def _assembly_or_contact(m, d, k, t_load, t, out):
 
 
 #: the team's job kinds of the stepper: the assembly beside the contact (items 0 and 1,
-#: _assembly_or_contact), the motion's two halves (_move_part), and the blocked nodal passes
-#: (items of consecutive blocks, block_items)
+#: _assembly_or_contact), the motion's two halves (_move_part)
 ASSEMBLY_CONTACT = 3
 MOTION = 4
-GATHER_BLOCKS = 5
-MOTION_BLOCKS = 6
-
-
-@njit(cache=True)
-def block_items(nblocks):
-    """Items of a blocked pass's job: one per block, at most MAX_ITEMS (each item then
-    consecutive blocks, _block_range)."""
-    return min(nblocks, MAX_ITEMS)
-
-
-@njit(cache=True)
-def _block_range(i, nblocks):
-    """Item i's blocks (lo, hi) of a blocked pass over nblocks."""
-    ni = block_items(nblocks)
-    return i * nblocks // ni, (i + 1) * nblocks // ni
 
 
 @njit(cache=True)
@@ -427,21 +377,6 @@ def _team_item(m, d, team, kind, i):
         element_item(m, d, team, kind, i)
     elif kind == ASSEMBLY_CONTACT:
         _assembly_or_contact(m, d, i, args[0], args[1], res[0])
-    elif kind == GATHER_BLOCKS:
-        fe_rows = d.fe.reshape((d.fe.shape[0] * 8, 3))
-        lo, hi = _block_range(i, node_blocks(d.mass.shape[0]))
-        for b in range(lo, hi):
-            res[b, 0], res[b, 1], res[b, 2] = _gather_block(
-                b, fe_rows, m.node_ptr, m.node_slot, d.mass, d.dx_prev, d.f_int, m.f_nodal,
-                args[0], d.f_ext)
-            res[b, 3] = res[b, 4] = 0.0
-    elif kind == MOTION_BLOCKS:
-        lo, hi = _block_range(i, node_blocks(d.mass.shape[0]))
-        for b in range(lo, hi):
-            res[b, 0], res[b, 1], res[b, 2], res[b, 3], res[b, 4] = _move_block(
-                b, m.X, m.bc_ptr, m.bc_dofs, m.bc_vals, args[0], d.mass, d.f_ext, d.f_int,
-                args[1], args[2], args[3], args[4], args[5], d.x, d.v, d.v_old, d.dx_prev,
-                d.react)
     else:
         res[i, 0], res[i, 1], res[i, 2], res[i, 3], res[i, 4] = _move_part(
             i, m.X, m.bc_ptr, m.bc_dofs, m.bc_vals, args[0], d.mass, d.f_ext, d.f_int, args[1],
@@ -477,7 +412,7 @@ def assemble_and_contact(m, d, t_load, t, sums, out, beside, team):
         return r[0], r[1], r[2], r[3] > 0.0, r[4] > 0.0, int(r[5])
     if beside:
         return assemble_beside_contact(m, d, t_load, t, out)
-    num, den, w_ext_old = assemble(m, d, t_load, sums, team)
+    num, den, w_ext_old = assemble(m, d, t_load, sums)
     hit, rigid, n_runs = contact(m, d, t)
     return num, den, w_ext_old, hit, rigid, n_runs
 
@@ -572,12 +507,7 @@ def motion(m, d, c, t, dt, dt_prev, num, den, w_ext_old, e_hg, sums, team):
     c1 = 1.0 - 0.5 * alpha * dt_avg
     c2 = 1.0 / (1.0 + 0.5 * alpha * dt_avg)
     amp = interp(min(t + dt, c.hold_time), m.bc_t, m.bc_v)
-    if sums.shape[0] > 0 and team[0][ON] != 0:
-        ctl, res, args = team
-        args[0], args[1], args[2], args[3], args[4], args[5] = amp, dt, dt_avg, alpha, c1, c2
-        _run_job(m, d, team, MOTION_BLOCKS, block_items(sums.shape[0]))
-        pv, pbc, w_ext_new, ke, wbc = _add_block_sums(res, sums.shape[0])
-    elif sums.shape[0] > 0:
+    if sums.shape[0] > 0:
         pv, pbc, w_ext_new, ke, wbc = _move_blocks(
             m.X, m.bc_ptr, m.bc_dofs, m.bc_vals, amp, d.mass, d.f_ext, d.f_int, dt, dt_avg,
             alpha, c1, c2, d.x, d.v, d.v_old, d.dx_prev, d.react, sums)
@@ -616,7 +546,7 @@ def _steps(m, d, c, team):
     when team's jobs are on."""
     steps = 0
     nn = d.mass.shape[0]
-    nblocks = node_blocks(nn)
+    nblocks = (nn + NODE_BLOCK - 1) // NODE_BLOCK if nn >= NODAL_PARALLEL_MIN else 0
     sums = np.zeros((nblocks, _N_SUMS))  # the blocks' sums (none for serial passes)
     out = np.zeros(6)  # assemble_beside_contact's results
     # the contact beside a serial assembly, where the model has contact to run
@@ -703,7 +633,8 @@ def _team_region(m, d, c, team, out):
 @njit(cache=True)
 def uses_team(m, d, threads):
     """Whether :func:`advance` on threads runs as a team (see there)."""
-    return threads > 1 and m.dndx.shape[1] == 1 and m.prony_g.shape[0] == 0
+    return (threads > 1 and d.mass.shape[0] < NODAL_PARALLEL_MIN and m.dndx.shape[1] == 1
+            and m.prony_g.shape[0] == 0)
 
 
 @njit(cache=True, nogil=True)  # the node's executor runs while a worker steps
@@ -720,12 +651,11 @@ def advance(m, d, c, threads):
     sampled load cell reads).
 
     threads: numba's threads for the call (numba.get_num_threads(), which a cached function
-    cannot ask). On more than one, a model of one-point elements without a Prony series runs
-    the call in one parallel region, a team of two threads (:mod:`team`), whose jobs are the
-    element kernel's runs, and the nodal passes' blocks or the assembly beside the contact;
-    others open a region per parallel phase. Both give the same bits.
+    cannot ask). On more than one, a model of one-point elements without a Prony series and
+    with serial nodal passes runs the call in one parallel region, a team of two threads
+    (:mod:`team`); others open a region per parallel phase. Both give the same bits.
     """
-    team = new_team(max(MAX_ITEMS, node_blocks(d.mass.shape[0])))  # res: a row per block
+    team = new_team()
     if uses_team(m, d, threads):
         team[0][ON] = 1
         out = np.zeros(2, np.int64)

@@ -131,10 +131,10 @@ def backoff(polls):
 
 
 @njit(cache=True)
-def new_team(rows=MAX_ITEMS):
-    """(ctl (_NCTL,) int64, res (rows >= MAX_ITEMS, 8) float64 the items' results, args (8,)
-    float64 the job's scalars), zeroed: no job yet, jobs off."""
-    return (np.zeros(_NCTL, np.int64), np.zeros((max(rows, MAX_ITEMS), 8)), np.zeros(8))
+def new_team():
+    """(ctl (_NCTL,) int64, res (MAX_ITEMS, 8) float64 the items' results, args (8,) float64
+    the job's scalars), zeroed: no job yet, jobs off."""
+    return (np.zeros(_NCTL, np.int64), np.zeros((MAX_ITEMS, 8)), np.zeros(8))
 
 
 
