@@ -285,13 +285,20 @@ class ExplicitSolver:
         e["viscous"] = float(d.visc_diss[live].sum()) if d.visc_diss.size else 0.0
         return e
 
+    def _body_planes(self, b, points, normals):
+        """Body b's first plane index; raises FEInputError unless points and normals are one
+        row (3,) per plane of the body."""
+        lo, hi = int(self.model.body_ptr[b]), int(self.model.body_ptr[b + 1])
+        if points.shape != (hi - lo, 3) or normals.shape != (hi - lo, 3):
+            raise FEInputError(f"body {b} has {hi - lo} planes: points and normals must be "
+                               f"({hi - lo}, 3)")
+        return lo
+
     def set_body_motion(self, b, points, normals, reference, velocity):
         """Place rigid body b now: its planes through ``points`` (k, 3) m with outward ``normals``
         (k, 3), moment reference point (3,) m, moving on at ``velocity`` (3,) m/s."""
-        lo, hi = int(self.model.body_ptr[b]), int(self.model.body_ptr[b + 1])
         points, normals = np.asarray(points, float), np.asarray(normals, float)
-        if points.shape != (hi - lo, 3) or normals.shape != (hi - lo, 3):
-            raise FEInputError(f"body {b} has {hi - lo} planes: points and normals must be ({hi - lo}, 3)")
+        lo = self._body_planes(b, points, normals)
         d = self.state
         if not place_body(d.plane_p, d.plane_n, d.body_ref, d.body_v, b, lo, points, normals,
                           np.asarray(reference, float), np.asarray(velocity, float),
@@ -311,10 +318,7 @@ class ExplicitSolver:
         model then takes full stable steps towards t_origin + t1 (``advance_to(land=False)``).
         One compiled call places the body (:func:`place_on_segment`). Raises FEInputError for
         t1 not after t0 or a non-finite input (the state untouched), else as advance_to."""
-        lo, hi = int(self.model.body_ptr[b]), int(self.model.body_ptr[b + 1])
-        if local_points.shape != (hi - lo, 3) or local_normals.shape != (hi - lo, 3):
-            raise FEInputError(f"body {b} has {hi - lo} planes: points and normals must be "
-                               f"({hi - lo}, 3)")
+        lo = self._body_planes(b, local_points, local_normals)
         if not t1 > t0:
             raise FEInputError(f"segment end time {t1:.9g} s is not after its start {t0:.9g} s")
         d = self.state

@@ -78,6 +78,12 @@ def insertion_poses(cfg, seconds, rate_hz=RATE_HZ, speed_m_s=SPEED_M_S):
     return tips, rot, Rotation.from_matrix(rot).as_quat()
 
 
+def node_defaults():
+    """{name: default} of the node's parameters (interface.PARAMETERS)."""
+    from corneal_cut_sim import interface
+    return {n: p.default for n, p in interface.PARAMETERS.items()}
+
+
 def pace(target):
     """Sleep until perf_counter() reaches target (s): no busy wait (it would hold the GIL and
     a core the FE and the executor need)."""
@@ -108,11 +114,10 @@ def _session(progress):
 
 def in_process(session, cfg, seconds, progress):
     """The answering path at 1 kHz with the FE loaded; returns (report dict, stream arrays)."""
-    from corneal_cut_sim import interface
     from corneal_cut_sim.haptic import placement
     from corneal_cut_sim.haptic.teleop import make_teleop
     from corneal_cut_sim.node_checks import PoseGate, PoseSample
-    d = {n: p.default for n, p in interface.PARAMETERS.items()}
+    d = node_defaults()
     gate = PoseGate(max_speed_m_s=d["max_blade_speed_mm_s"] * 1e-3,
                     max_time_gap_s=d["max_time_gap_s"])
     core = make_teleop(session, threading.Lock(), gate, d, keep_history=True)
@@ -199,13 +204,10 @@ def virtual_stream(session, tips, rot, worker, update_cost_s, rate_hz=RATE_HZ, g
     published by then, through an OutputGuard of the node's defaults (or guard). Returns the
     stream dict of :func:`in_process` (out, version, tips, rot) and the number of updates."""
     from scipy.spatial.transform import Rotation
-    from corneal_cut_sim import interface
-    from corneal_cut_sim.haptic.guard import OutputGuard
+    from corneal_cut_sim.haptic.teleop import make_guard
     from corneal_cut_sim.node_checks import AcceptedPose, PoseSample
     if guard is None:
-        d = {k: p.default for k, p in interface.PARAMETERS.items()}
-        guard = OutputGuard(d["max_force_n"], d["max_force_step_n"], d["stale_timeout_s"],
-                            d["output_ramp_s"])
+        guard = make_guard(node_defaults())
     n, period = len(tips), 1.0 / rate_hz
     quat = Rotation.from_matrix(rot).as_quat()
     stamp0, dt_ns = 1_000_000_000_000, int(round(1e9 / rate_hz))
@@ -245,17 +247,13 @@ def virtual_fidelity(session, stream, exact, step_s, speeds=VIRTUAL_SPEEDS,
     (:func:`virtual_stream`), for an FE whose steps take step_s / speed s each (step_s the
     exact replay's measured wall time per step) and overhead_s per update besides, against
     the exact replay; one dict per speed (speed, updates, rms_n, ...)."""
-    import threading
-    from corneal_cut_sim import interface
     from corneal_cut_sim.fe.kernels import CK_STEPS
-    from corneal_cut_sim.haptic.fe_worker import FEWorker
-    from corneal_cut_sim.haptic.local_model import SecantStiffness
-    d = {k: p.default for k, p in interface.PARAMETERS.items()}
+    from corneal_cut_sim.haptic.teleop import make_worker
+    d = node_defaults()
     clock = session.solver.clock
     rows = []
     for speed in speeds:
-        worker = FEWorker(session, threading.Lock(), SecantStiffness(d["max_stiffness_n_m"]),
-                          d["fe_update_max_poses"])
+        worker = make_worker(session, threading.Lock(), d)   # not started: driven here
         steps = [clock[CK_STEPS]]
 
         def cost():
@@ -307,9 +305,8 @@ def histogram_png(path, inproc_s, dds_s):
     plt.close(fig)
 
 
-def run(seconds=1.0, dds_seconds=2.0, png="bench_haptic.png", progress=None,
-        virtual_speeds=True):
-    """All phases; returns the report dict (latency arrays left out). virtual_speeds: also the
+def run(seconds=1.0, dds_seconds=2.0, png="bench_haptic.png", progress=None, virtual=True):
+    """All phases; returns the report dict (latency arrays left out). virtual: also the
     fidelity on a virtual clock at the FE speeds VIRTUAL_SPEEDS (:func:`virtual_fidelity`)."""
     if progress is None:
         from corneal_cut_sim import progress
@@ -320,7 +317,7 @@ def run(seconds=1.0, dds_seconds=2.0, png="bench_haptic.png", progress=None,
     # the design's fidelity as a function of the FE's speed, free of the host's minute-to-
     # minute speed: the same poses on a virtual clock
     virtual = virtual_fidelity(session, stream, exact, replay["exact_step_s"],
-                               progress=progress) if virtual_speeds else []
+                               progress=progress) if virtual else []
     from corneal_cut_sim.bags.haptic_client import over_dds
     dds = over_dds(cfg, dds_seconds, progress) if dds_seconds > 0 else {}
     dds_lat = dds.pop("latency_s", [])

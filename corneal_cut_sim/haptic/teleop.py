@@ -13,17 +13,28 @@ from corneal_cut_sim.haptic.local_model import SecantStiffness
 from corneal_cut_sim.node_checks import PoseRejected
 
 
+def make_worker(session, lock, p, **worker_options):
+    """An FEWorker (not started) over session from the node's parameter values p
+    (max_stiffness_n_m, fe_update_max_poses, solver_threads; solver_threads 0: numba's default,
+    see placement); worker_options go to :class:`FEWorker`."""
+    return FEWorker(session, lock, SecantStiffness(p["max_stiffness_n_m"]),
+                    p["fe_update_max_poses"], solver_threads=p["solver_threads"],
+                    **worker_options)
+
+
+def make_guard(p):
+    """The OutputGuard of the node's parameter values p (max_force_n, max_force_step_n,
+    stale_timeout_s, output_ramp_s)."""
+    return OutputGuard(p["max_force_n"], p["max_force_step_n"], p["stale_timeout_s"],
+                       p["output_ramp_s"])
+
+
 def make_teleop(session, lock, gate, p, **worker_options):
-    """A TeleopCore over session from the node's parameter values p (dict: max_stiffness_n_m,
-    fe_update_max_poses, solver_threads, max_force_n, max_force_step_n, stale_timeout_s,
-    output_ramp_s; solver_threads 0: numba's default, see placement); its FE worker started.
-    worker_options go to :class:`FEWorker` (after_update, on_fault, keep_history)."""
-    worker = FEWorker(session, lock, SecantStiffness(p["max_stiffness_n_m"]),
-                      p["fe_update_max_poses"], solver_threads=p["solver_threads"],
-                      **worker_options)
-    guard = OutputGuard(p["max_force_n"], p["max_force_step_n"], p["stale_timeout_s"],
-                        p["output_ramp_s"])
-    return TeleopCore(gate, worker.start(), guard)
+    """A TeleopCore over session from the node's parameter values p (see make_worker and
+    make_guard); its FE worker started. worker_options go to :class:`FEWorker`
+    (after_update, on_fault, keep_history)."""
+    return TeleopCore(gate, make_worker(session, lock, p, **worker_options).start(),
+                      make_guard(p))
 
 
 class TeleopCore:
