@@ -86,6 +86,26 @@ def node_force(rows, node_ptr, node_slot, n):
     return s0, s1, s2
 
 
+@njit(cache=True, inline="always")
+def copy_flat(src, dst):
+    """dst <- src, contiguous arrays of one size, as one flat loop (2.5x numba's dst[...] =
+    src on the probe's frames)."""
+    a = src.reshape(src.size)
+    b = dst.reshape(dst.size)
+    for i in range(a.size):
+        b[i] = a[i]
+
+
+@njit(cache=True, inline="always")
+def _abs_max(v):
+    """The largest |v_i| of a contiguous array (NaN where v holds one: the caller restarts)."""
+    a = v.reshape(v.size)
+    vmax = 0.0
+    for i in range(a.size):
+        vmax = max(vmax, abs(a[i]))
+    return vmax
+
+
 @njit(cache=True)
 def _probe_forces(m, d, at_probe, team):
     """Element forces at the probed coordinates d.gs_x (at_probe) or at d.x, into d.gs_fe
@@ -93,9 +113,9 @@ def _probe_forces(m, d, at_probe, team):
     onset strains and the damage the step's element forces saw, d.gs_elem[6] (see
     :func:`keep_damage`), are copied into scratch first). team: :mod:`team`'s arrays; with
     its jobs on, the kernel's runs are a job for the team."""
-    d.gs_frames[...] = d.frames
-    d.gs_elem[4, :] = d.gs_elem[6]
-    d.gs_elem[5, :] = d.eps0
+    copy_flat(d.frames, d.gs_frames)
+    copy_flat(d.gs_elem[6], d.gs_elem[4])
+    copy_flat(d.eps0, d.gs_elem[5])
     if team[0][ON] != 0:
         element_job(m, d, team, PROBE, 0.0, at_probe)
     else:
@@ -104,9 +124,13 @@ def _probe_forces(m, d, at_probe, team):
                        d.gs_x if at_probe else d.x, d.v, 0.0, d.alive,
                        d.gs_fe, d.gs_frames, d.gs_elem[0], d.gs_elem[1], d.gs_elem[2],
                        d.gs_elem[3], d.gs_elem[4], d.gs_elem[5])
-    for e in range(m.conn.shape[0]):
-        if d.alive[e] == 0:
-            d.gs_fe[e, :, :] = 0.0
+    dead = 0
+    for e in range(m.conn.shape[0]):  # a count that vectorises: most models have none
+        dead += int(d.alive[e] == 0)
+    if dead > 0:
+        for e in range(m.conn.shape[0]):
+            if d.alive[e] == 0:
+                d.gs_fe[e, :, :] = 0.0
 
 
 @njit(cache=True)
@@ -116,13 +140,12 @@ def power_iteration(m, d, stiffening, team):
     f_int(x) is d.f_int, unless the material has a Prony series (the stepper's forces include
     its overstress), when it is evaluated here too. stiffening: the factor (>= 1) on the
     elements' part of the quotient. team: see _probe_forces. Returns lam_RQ (1/s^2), 0 if the
-    iterate vanished (it is then started again)."""
+    iterate vanished (it is then started again). Four passes over the nodes: |v|max, the
+    probed coordinates, M^-1 (K + D) v with the quotient's and the norm's sums, the
+    normalisation."""
     v, w = d.gs_v, d.gs_w
     nn = v.shape[0]
-    vmax = 0.0
-    for n in range(nn):
-        for i in range(3):
-            vmax = max(vmax, abs(v[n, i]))
+    vmax = _abs_max(v)
     if vmax == 0.0 or not math.isfinite(vmax):
         return 0.0
     h = PERTURB_REL * m.char_len_min / vmax
@@ -132,20 +155,19 @@ def power_iteration(m, d, stiffening, team):
         _probe_forces(m, d, False, team)
         for n in range(nn):
             w[n, 0], w[n, 1], w[n, 2] = node_force(rows, m.node_ptr, m.node_slot, n)
-    else:
-        w[...] = d.f_int
-    xp = d.gs_x
-    for n in range(nn):
-        for i in range(3):
-            xp[n, i] = d.x[n, i] + h * v[n, i]
+    f0 = w if base else d.f_int  # f_int(x)
+    xp, x = d.gs_x.reshape(3 * nn), d.x.reshape(3 * nn)
+    vf = v.reshape(3 * nn)
+    for i in range(3 * nn):
+        xp[i] = x[i] + h * vf[i]
     _probe_forces(m, d, True, team)
-    vmw = vdv = vmv = 0.0
+    vmw = vdv = vmv = wmw = 0.0
     for n in range(nn):
         mn = d.mass[n]
         kn = d.gs_k[n] / mn if mn > 0.0 else 0.0
         f = node_force(rows, m.node_ptr, m.node_slot, n)
         for i in range(3):
-            w[n, i] = (f[i] - w[n, i]) / (h * mn) if mn > 0.0 else 0.0
+            w[n, i] = (f[i] - f0[n, i]) / (h * mn) if mn > 0.0 else 0.0
         for j in range(m.bc_ptr[n], m.bc_ptr[n + 1]):
             w[n, m.bc_dofs[j] - 3 * n] = 0.0
             v[n, m.bc_dofs[j] - 3 * n] = 0.0
@@ -155,20 +177,17 @@ def power_iteration(m, d, stiffening, team):
                 vdv += mn * kn * v[n, i] * v[n, i]
                 vmv += mn * v[n, i] * v[n, i]
                 w[n, i] += kn * v[n, i]
+            wmw += mn * w[n, i] * w[n, i]
     if not (vmv > 0.0 and math.isfinite(vmw)):
-        v[...] = d.gs_v0
+        copy_flat(d.gs_v0, v)
         return 0.0
-    wmw = 0.0
-    for n in range(nn):
-        for i in range(3):
-            wmw += d.mass[n] * w[n, i] * w[n, i]
     if not (wmw > 0.0 and math.isfinite(wmw)):
-        v[...] = d.gs_v0
+        copy_flat(d.gs_v0, v)
         return 0.0
     scale = 1.0 / math.sqrt(wmw)
-    for n in range(nn):
-        for i in range(3):
-            v[n, i] = w[n, i] * scale
+    wf = w.reshape(3 * nn)
+    for i in range(3 * nn):
+        vf[i] = wf[i] * scale
     return max(vmw * stiffening + vdv, 0.0) / vmv
 
 
@@ -220,7 +239,7 @@ def keep_damage(d, every, n_deleted):
     the elements it cuts, and a probe seeing that damage beside forces that did not would
     difference the two."""
     if updates_now(d, every, n_deleted):
-        d.gs_elem[6, :] = d.dmg
+        copy_flat(d.dmg, d.gs_elem[6])
 
 
 @njit(cache=True)
@@ -264,5 +283,5 @@ def global_estimate(m, d, every, lam_e, stiffening, n_deleted, lam_inc, team):
     if (1.0 + MARGIN) * lam_inc > rho * lam_e:
         rho = (1.0 + MARGIN) * lam_inc / lam_e
         d.clock[CK_GS_RATIO] = rho
-        d.gs_v[...] = d.dx_prev
+        copy_flat(d.dx_prev, d.gs_v)
     return rho * lam_e

@@ -82,6 +82,11 @@ def delete_failed(conn, elem_mass,
     velocity 0). Their internal energy and the kinetic energy of the removed mass go to
     en[EN_DEL]. Returns the number deleted.
     """
+    due = 0
+    for e in range(conn.shape[0]):  # a count that vectorises: on most steps none is due
+        due += int(alive[e] != 0) * int(not dmg[e] < 1.0)
+    if due == 0:
+        return 0
     nd = 0
     for e in range(conn.shape[0]):
         if alive[e] == 0 or dmg[e] < 1.0:
