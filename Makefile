@@ -26,10 +26,11 @@ demo: venv
 verify: venv
 	$(PY) -m corneal_cut_sim demo
 
-# two test processes (each with its own DDS domain): the twin experiments' module runs on one
-# while the rest of the suite runs on the other
+# two test processes (each with its own DDS domain), whole modules in collection order: the twin
+# experiments' module (collected first, test/conftest.py) runs on one from the start while the
+# rest of the suite runs on the other
 test: venv
-	$(PY) -m pytest -q -n 2 --dist loadscope
+	$(PY) -m pytest -q -n 2 --dist loadscope --no-loadscope-reorder
 
 bench: venv
 	$(PY) -m corneal_cut_sim bench

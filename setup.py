@@ -40,7 +40,7 @@ setup(
         'test': [
             'pytest>=8',
             'pytest-timeout>=2.3',
-            'pytest-xdist>=3.5',
+            'pytest-xdist>=3.8',
             'distributed>=2024.1',
         ],
     },

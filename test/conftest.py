@@ -16,6 +16,19 @@ os.environ['ROS_DOMAIN_ID'] = str(_DOMAIN_ID)
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
 
+#: modules collected first: under `make test` (two workers, whole modules, in collection order)
+#: the first goes to a worker at once. The twin experiments' module (about ten minutes of FE runs
+#: in one module fixture) is the longest, so it starts at the beginning and the rest of the
+#: suite runs beside it on the other worker.
+FIRST_MODULES = ("test_discrepancy_twin.py",)
+
+
+def pytest_collection_modifyitems(config, items):
+    """FIRST_MODULES' tests first, the rest in their order (a stable sort)."""
+    items.sort(key=lambda item: item.nodeid.split("::")[0].rsplit("/", 1)[-1]
+               not in FIRST_MODULES)
+
+
 @pytest.fixture
 def tmp_out(tmp_path):
     """Per-test output folder."""
