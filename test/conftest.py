@@ -25,8 +25,7 @@ FIRST_MODULES = ("test_discrepancy_twin.py",)
 
 def pytest_collection_modifyitems(config, items):
     """FIRST_MODULES' tests first, the rest in their order (a stable sort)."""
-    items.sort(key=lambda item: item.nodeid.split("::")[0].rsplit("/", 1)[-1]
-               not in FIRST_MODULES)
+    items.sort(key=lambda item: item.path.name not in FIRST_MODULES)
 
 
 @pytest.fixture

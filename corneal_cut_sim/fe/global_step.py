@@ -109,10 +109,10 @@ def _abs_max(v):
 @njit(cache=True)
 def _probe_forces(m, d, at_probe, team):
     """Element forces at the probed coordinates d.gs_x (at_probe) or at d.x, into d.gs_fe
-    (zero for deleted elements, which the kernel skips), the state untouched (its frames,
-    onset strains and the damage the step's element forces saw, d.gs_elem[6] (see
-    :func:`keep_damage`), are copied into scratch first). team: :mod:`team`'s arrays; with
-    its jobs on, the kernel's runs are a job for the team."""
+    (zero for deleted elements: the kernel skips them, kernels.delete_failed zeroed them), the
+    state untouched (its frames, onset strains and the damage the step's element forces saw,
+    d.gs_elem[6] (see :func:`keep_damage`), are copied into scratch first). team:
+    :mod:`team`'s arrays; with its jobs on, the kernel's runs are a job for the team."""
     copy_flat(d.frames, d.gs_frames)
     copy_flat(d.gs_elem[6], d.gs_elem[4])
     copy_flat(d.eps0, d.gs_elem[5])
@@ -124,13 +124,6 @@ def _probe_forces(m, d, at_probe, team):
                        d.gs_x if at_probe else d.x, d.v, 0.0, d.alive,
                        d.gs_fe, d.gs_frames, d.gs_elem[0], d.gs_elem[1], d.gs_elem[2],
                        d.gs_elem[3], d.gs_elem[4], d.gs_elem[5])
-    dead = 0
-    for e in range(m.conn.shape[0]):  # a count that vectorises: most models have none
-        dead += int(d.alive[e] == 0)
-    if dead > 0:
-        for e in range(m.conn.shape[0]):
-            if d.alive[e] == 0:
-                d.gs_fe[e, :, :] = 0.0
 
 
 @njit(cache=True)

@@ -75,12 +75,14 @@ def interp(t, ts, vs):
 @njit(cache=True)
 def delete_failed(conn, elem_mass,
                   dmg, e_int,
-                  v, alive, node_nalive, mass, fe, en):
+                  v, alive, node_nalive, mass, fe, probe_fe, en):
     """Delete live elements whose damage reached 1 (paper Eq. 4; see element_forces).
 
-    Removes their force and lumped mass; a node left with no live element becomes free (mass 0,
-    velocity 0). Their internal energy and the kinetic energy of the removed mass go to
-    en[EN_DEL]. Returns the number deleted.
+    Removes their force (in fe and in the global estimate's probe of it, probe_fe, both
+    (ne, 8, 3): the kernel skips a deleted element, so neither is written again) and lumped
+    mass; a node left with no live element becomes free (mass 0, velocity 0). Their internal
+    energy and the kinetic energy of the removed mass go to en[EN_DEL]. Returns the number
+    deleted.
     """
     due = 0
     for e in range(conn.shape[0]):  # a count that vectorises: on most steps none is due
@@ -105,9 +107,9 @@ def delete_failed(conn, elem_mass,
                 v[n, 0] = 0.0
                 v[n, 1] = 0.0
                 v[n, 2] = 0.0
-            fe[e, a, 0] = 0.0
-            fe[e, a, 1] = 0.0
-            fe[e, a, 2] = 0.0
+            for i in range(3):
+                fe[e, a, i] = 0.0
+                probe_fe[e, a, i] = 0.0
     return nd
 
 

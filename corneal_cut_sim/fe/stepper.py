@@ -252,7 +252,7 @@ def failure(m, d):
         # Data in
         d.dmg, d.e_int,
         # Data out
-        d.v, d.alive, d.node_nalive, d.mass, d.fe, d.en)
+        d.v, d.alive, d.node_nalive, d.mass, d.fe, d.gs_fe, d.en)
 
 
 @njit(cache=True)

@@ -316,14 +316,14 @@ def run(seconds=1.0, dds_seconds=2.0, png="bench_haptic.png", progress=None, vir
     fid = dict(fidelity(stream, exact), **replay)
     # the design's fidelity as a function of the FE's speed, free of the host's minute-to-
     # minute speed: the same poses on a virtual clock
-    virtual = virtual_fidelity(session, stream, exact, replay["exact_step_s"],
-                               progress=progress) if virtual else []
+    virtual_rows = virtual_fidelity(session, stream, exact, replay["exact_step_s"],
+                                    progress=progress) if virtual else []
     from corneal_cut_sim.bags.haptic_client import over_dds
     dds = over_dds(cfg, dds_seconds, progress) if dds_seconds > 0 else {}
     dds_lat = dds.pop("latency_s", [])
     if png:
         histogram_png(png, stream["latency_s"], dds_lat)
-    return {"in_process": inproc, "fidelity": fid, "fidelity_virtual_clock": virtual,
+    return {"in_process": inproc, "fidelity": fid, "fidelity_virtual_clock": virtual_rows,
             "dds": dds, "png": str(png) if png else None,
             "load_average": os.getloadavg(), "goals": GOALS}
 
