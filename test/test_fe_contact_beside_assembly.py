@@ -19,7 +19,6 @@ from test_edge_cutting import _insert_steps, _plate
 @njit
 def _sequential(m, d, c):
     """stepper.advance's phases one after another: assembly, contact, estimate."""
-    sums = np.zeros((0, 5))
     stiffening = stiffening_bound(m.prony_g)
     team = new_team()  # jobs off: each phase on its own
     while d.clock[CK_T] < c.t_end * (1.0 - 1e-12) - 1e-15:
@@ -28,7 +27,7 @@ def _sequential(m, d, c):
         n_deleted = S.failure(m, d)
         t = d.clock[CK_T]
         S.keep_damage(d, c.global_every, n_deleted)
-        num, den, w_ext_old = S.assemble(m, d, min(t, c.hold_time), sums)
+        num, den, w_ext_old = S.assemble(m, d, min(t, c.hold_time), team)
         hit, rigid, n_runs = S.contact(m, d, t)
         S.add_contact_forces(m, d, rigid, n_runs)
         lam_inc = num / den if den > 0.0 else 0.0
@@ -37,7 +36,7 @@ def _sequential(m, d, c):
                                   team)
         lam_c, lam_new = S.hold_contact(d, hit, lam_e)
         dt_crit, dt = S.stable_step(d, c, dt_elem, lam_e, lam_hat, lam_c, lam_new, t)
-        S.motion(m, d, c, t, dt, dt_prev, num, den, w_ext_old, e_hg, sums, team)
+        S.motion(m, d, c, t, dt, dt_prev, num, den, w_ext_old, e_hg, team)
     return OK
 
 

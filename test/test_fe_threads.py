@@ -20,7 +20,7 @@ from corneal_cut_sim.fe.material import CorneaMaterial
 from corneal_cut_sim.fe.mesh import box_mesh
 from corneal_cut_sim.fe.model import Loads, build_model
 from corneal_cut_sim.fe.solver import ExplicitSolver
-from corneal_cut_sim.fe.stepper import NODAL_PARALLEL_MIN
+from corneal_cut_sim.fe.stepper import NODAL_PARALLEL_MIN, uses_team
 mesh = box_mesh(*DIMS, (4e-3, 2e-3, 2e-3))
 loads = Loads(pressures=[("z1", 3e3)], fixed=[("z0", "xyz")])
 s = ExplicitSolver(build_model(mesh, CorneaMaterial(), loads), damping=50.0)
@@ -29,6 +29,7 @@ dr = ExplicitSolver(build_model(mesh, CorneaMaterial(), loads), adaptive_dr=True
 dr.step(STEPS)
 print(json.dumps({"threads": numba.get_num_threads(),
                   "blocks": bool(mesh.n_nodes >= NODAL_PARALLEL_MIN),
+                  "team": bool(uses_team(s.model.arrays, s.state, numba.get_num_threads())),
                   "x": hashlib.sha256(s.x.tobytes()).hexdigest(), "t": s.time,
                   "u_dr": (dr.x - dr.X).ravel().tolist(), "t_dr": dr.time}))
 """
@@ -54,10 +55,12 @@ def test_one_and_two_threads_bit_identical():
 
 
 def test_blocked_nodal_passes_bit_identical_on_one_and_two_threads():
-    """A model of 68,921 nodes (above stepper.NODAL_PARALLEL_MIN): its nodal passes run in
-    parallel over blocks, and 1 and 2 threads still give the same bits."""
+    """A model of 68,921 nodes (above stepper.NODAL_PARALLEL_MIN): its nodal passes run over
+    blocks, in a region each on 1 thread and as the team's jobs on 2, and the two give the same
+    bits."""
     one, two = _run(1, (40, 40, 40), 20), _run(2, (40, 40, 40), 20)
     assert one["blocks"] and two["threads"] == 2
+    assert two["team"] and not one["team"]
     assert one["x"] == two["x"] and one["t"] == two["t"]
     u1, u2 = np.array(one["u_dr"]), np.array(two["u_dr"])
     assert np.abs(u1).max() > 0

@@ -33,17 +33,17 @@ from corneal_cut_sim.fe.viscoelastic import stiffening_bound, viscoelastic_force
 
 #: The nodal passes: two per step, each fused over the nodes (gather and loads; velocity,
 #: boundary conditions, energies and motion). Models of at least NODAL_PARALLEL_MIN nodes run
-#: them in parallel over fixed blocks of NODE_BLOCK nodes, each block's sums kept apart and
-#: added in block order: the same bits on any number of threads. Smaller ones run them serially,
-#: the assembly beside the contact (assemble_beside_contact). On the idle 2-core machine
-#: (AMD EPYC), 10k elements (11,638 nodes) on 2 threads: 8.9 M element-steps/s with serial
-#: passes, 10.3 with blocked ones (0.33 -> 0.36x the bare kernel); 2k elements (2,548 nodes):
-#: 8.3 serial, 7.3 blocked.
+#: them in parallel over fixed blocks of NODE_BLOCK nodes (the team's jobs, or a region each),
+#: each block's sums kept apart and added in block order: the same bits on any number of
+#: threads. Smaller ones run them serially, the assembly beside the contact
+#: (assemble_beside_contact). On the idle 2-core machine (AMD EPYC), 10k elements (11,638
+#: nodes) on 2 threads, a region each: 8.9 M element-steps/s with serial passes, 10.3 with
+#: blocked ones (0.33 -> 0.36x the bare kernel); 2k elements (2,548 nodes): 8.3 serial, 7.3
+#: blocked.
 NODE_BLOCK = 512
 NODAL_PARALLEL_MIN = 8192
-#: sums per block: (num, den, w) of the gather; (m v^2, the bcs' damping, w, ke, the bcs'
-#: work) of the motion
-_N_SUMS = 5
+#: a team runs a blocked pass as a job of at most this many items, runs of consecutive blocks
+BLOCK_ITEMS = 16
 #: fall per step of a node's contact stiffness held by hold_contact once its springs leave (-)
 CONTACT_RELEASE = 0.01
 #: a held spring is let go once its frequency^2 is below this fraction of the elements' bound
@@ -141,24 +141,66 @@ def _gather_serial(fe, node_ptr, node_slot, mass, dx_prev, f_int, f_nodal, lam, 
     return num, den, w
 
 
+@njit(cache=True)
+def node_blocks(nn):
+    """The blocks of NODE_BLOCK nodes that the nodal passes of a model of nn nodes run over
+    (0: serial passes, below NODAL_PARALLEL_MIN nodes)."""
+    return (nn + NODE_BLOCK - 1) // NODE_BLOCK if nn >= NODAL_PARALLEL_MIN else 0
+
+
+@njit(cache=True)
+def block_items(n_blocks):
+    """The items of a team's job over n_blocks node blocks: runs of consecutive blocks."""
+    return min(n_blocks, BLOCK_ITEMS)
+
+
+@njit(cache=True, inline="always")
+def _item_blocks(i, n_blocks):
+    """The blocks b0 .. b1 - 1 of item i of a job over n_blocks node blocks."""
+    ni = block_items(n_blocks)
+    return i * n_blocks // ni, (i + 1) * n_blocks // ni
+
+
+@njit(cache=True)
+def _block_total(sums, j):
+    """Column j of the blocks' sums (n_blocks, 8), added in block order."""
+    t = 0.0
+    for b in range(sums.shape[0]):
+        t += sums[b, j]
+    return t
+
+
+@njit(cache=True, inline="always")
+def _gather_block(b, fe_rows, node_ptr, node_slot, mass, dx_prev, f_int, f_nodal, lam, f_ext,
+                  sums):
+    """_gather_node over node block b, its (num, den, w) into sums[b, :3]."""
+    num = den = w = 0.0
+    for n in range(b * NODE_BLOCK, min(mass.shape[0], (b + 1) * NODE_BLOCK)):
+        num, den, w = _gather_node(n, fe_rows, node_ptr, node_slot, mass, dx_prev, f_int,
+                                   f_nodal, lam, f_ext, num, den, w)
+    sums[b, 0], sums[b, 1], sums[b, 2] = num, den, w
+
+
 @njit(cache=True, parallel=True)
 def _gather_blocks(fe, node_ptr, node_slot, mass, dx_prev, f_int, f_nodal, lam, f_ext, sums):
-    """_gather_node over blocks of NODE_BLOCK nodes in parallel; sums (nblocks, _N_SUMS)
-    scratch. Returns (num, den, w), the blocks' sums added in block order."""
+    """_gather_node over blocks of NODE_BLOCK nodes in parallel; sums (nblocks, 8) the
+    blocks' sums. Returns (num, den, w), the blocks' sums added in block order."""
     fe_rows = fe.reshape((fe.shape[0] * 8, 3))
-    nn = mass.shape[0]
     for b in prange(sums.shape[0]):
-        num = den = w = 0.0
-        for n in range(b * NODE_BLOCK, min(nn, (b + 1) * NODE_BLOCK)):
-            num, den, w = _gather_node(n, fe_rows, node_ptr, node_slot, mass, dx_prev, f_int,
-                                       f_nodal, lam, f_ext, num, den, w)
-        sums[b, 0], sums[b, 1], sums[b, 2] = num, den, w
-    num = den = w = 0.0
-    for b in range(sums.shape[0]):
-        num += sums[b, 0]
-        den += sums[b, 1]
-        w += sums[b, 2]
-    return num, den, w
+        _gather_block(b, fe_rows, node_ptr, node_slot, mass, dx_prev, f_int, f_nodal, lam, f_ext,
+                      sums)
+    return _block_total(sums, 0), _block_total(sums, 1), _block_total(sums, 2)
+
+
+@njit(cache=True)
+def _gather_item(i, fe, node_ptr, node_slot, mass, dx_prev, f_int, f_nodal, lam, f_ext, sums):
+    """Item i of the gather as a team's job: its blocks (_item_blocks), their sums into
+    sums."""
+    fe_rows = fe.reshape((fe.shape[0] * 8, 3))
+    b0, b1 = _item_blocks(i, sums.shape[0])
+    for b in range(b0, b1):
+        _gather_block(b, fe_rows, node_ptr, node_slot, mass, dx_prev, f_int, f_nodal, lam, f_ext,
+                      sums)
 
 
 @njit(cache=True)
@@ -195,26 +237,44 @@ def _move_serial(X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_int, dt, dt_av
     return (0.0 + s0) + pv, (0.0 + s1) + pbc, (0.0 + s2) + w, (0.0 + s3) + ke, (0.0 + s4) + wbc
 
 
+@njit(cache=True, inline="always")
+def _move_block(b, X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_int, dt, dt_avg, alpha, c1,
+                c2, x, v, v_old, dx_prev, react, sums):
+    """_move_node over node block b, its (pv, pbc, w, ke, wbc) into sums[b, :5]."""
+    pv = pbc = w = ke = wbc = 0.0
+    for n in range(b * NODE_BLOCK, min(mass.shape[0], (b + 1) * NODE_BLOCK)):
+        pv, pbc, w, ke, wbc = _move_node(n, X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext,
+                                         f_int, dt, dt_avg, alpha, c1, c2, x, v, v_old,
+                                         dx_prev, react, pv, pbc, w, ke, wbc)
+    sums[b, 0], sums[b, 1], sums[b, 2], sums[b, 3], sums[b, 4] = pv, pbc, w, ke, wbc
+
+
 @njit(cache=True, parallel=True)
 def _move_blocks(X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_int, dt, dt_avg, alpha, c1,
                  c2, x, v, v_old, dx_prev, react, sums):
     """_move_node over blocks of NODE_BLOCK nodes in parallel (see _gather_blocks)."""
-    nn = mass.shape[0]
     for b in prange(sums.shape[0]):
-        pv = pbc = w = ke = wbc = 0.0
-        for n in range(b * NODE_BLOCK, min(nn, (b + 1) * NODE_BLOCK)):
-            pv, pbc, w, ke, wbc = _move_node(n, X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext,
-                                             f_int, dt, dt_avg, alpha, c1, c2, x, v, v_old,
-                                             dx_prev, react, pv, pbc, w, ke, wbc)
-        sums[b, 0], sums[b, 1], sums[b, 2], sums[b, 3], sums[b, 4] = pv, pbc, w, ke, wbc
-    pv = pbc = w = ke = wbc = 0.0
-    for b in range(sums.shape[0]):
-        pv += sums[b, 0]
-        pbc += sums[b, 1]
-        w += sums[b, 2]
-        ke += sums[b, 3]
-        wbc += sums[b, 4]
-    return pv, pbc, w, ke, wbc
+        _move_block(b, X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_int, dt, dt_avg, alpha,
+                    c1, c2, x, v, v_old, dx_prev, react, sums)
+    return _move_totals(sums)
+
+
+@njit(cache=True)
+def _move_totals(sums):
+    """The motion's (pv, pbc, w, ke, wbc), the blocks' sums added in block order."""
+    return (_block_total(sums, 0), _block_total(sums, 1), _block_total(sums, 2),
+            _block_total(sums, 3), _block_total(sums, 4))
+
+
+@njit(cache=True)
+def _move_item(i, X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_int, dt, dt_avg, alpha, c1,
+               c2, x, v, v_old, dx_prev, react, sums):
+    """Item i of the blocked motion as a team's job: its blocks (_item_blocks), their sums
+    into sums."""
+    b0, b1 = _item_blocks(i, sums.shape[0])
+    for b in range(b0, b1):
+        _move_block(b, X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_int, dt, dt_avg, alpha,
+                    c1, c2, x, v, v_old, dx_prev, react, sums)
 
 
 # -- the phases of a step: m ModelArrays (read-only), d State (updated in place), c Controls --
@@ -256,18 +316,24 @@ def failure(m, d):
 
 
 @njit(cache=True)
-def assemble(m, d, t_load, sums):
+def assemble(m, d, t_load, team):
     """Assembly and external loads, one pass over the nodes: f_int (nn, 3) from the element
     forces, f_ext <- the nodal loads, then the follower pressure, scaled by the load amplitude
-    at t_load (s). sums: the blocks' scratch (see NODE_BLOCK; empty for a serial pass).
-    Returns (num, den): the Rayleigh quotient's terms of the last increment (dx . (f_int -
-    the last f_int) N m, dx . M dx kg m^2), and the work term f_ext . dx_prev (J) of the
-    loads replaced."""
+    at t_load (s). The pass is serial, or over the blocks of the team's sums (see NODE_BLOCK),
+    as a job for the team when its jobs are on. Returns (num, den): the Rayleigh quotient's
+    terms of the last increment (dx . (f_int - the last f_int) N m, dx . M dx kg m^2), and
+    the work term f_ext . dx_prev (J) of the loads replaced."""
+    ctl, res, args, sums = team
     if sums.shape[0] == 0:
         return _assemble_serial(m, d, t_load)
     lam = interp(t_load, m.load_t, m.load_v)
-    num, den, w_old = _gather_blocks(d.fe, m.node_ptr, m.node_slot, d.mass, d.dx_prev, d.f_int,
-                                     m.f_nodal, lam, d.f_ext, sums)
+    if ctl[ON] != 0:
+        args[0] = lam
+        _run_job(m, d, team, GATHER, block_items(sums.shape[0]))
+        num, den, w_old = _block_total(sums, 0), _block_total(sums, 1), _block_total(sums, 2)
+    else:
+        num, den, w_old = _gather_blocks(d.fe, m.node_ptr, m.node_slot, d.mass, d.dx_prev,
+                                         d.f_int, m.f_nodal, lam, d.f_ext, sums)
     add_follower_pressure(d.x, m.facets, m.facet_elem, m.facet_p, lam, d.alive, d.f_ext)
     return num, den, w_old
 
@@ -363,20 +429,30 @@ def _assembly_or_contact(m, d, k, t_load, t, out):
 
 
 #: the team's job kinds of the stepper: the assembly beside the contact (items 0 and 1,
-#: _assembly_or_contact), the motion's two halves (_move_part)
+#: _assembly_or_contact), the motion (its two halves, _move_part, or runs of its blocks,
+#: _move_item), the blocked gather (runs of its blocks, _gather_item)
 ASSEMBLY_CONTACT = 3
 MOTION = 4
+GATHER = 5
 
 
 @njit(cache=True)
 def _team_item(m, d, team, kind, i):
     """Item i of a team's job of any kind (see :mod:`team`), its results into the team's
-    res[i] (res[0] for the assembly beside the contact); the job's scalars in args."""
-    ctl, res, args = team
+    res[i] (res[0] for the assembly beside the contact), or for a blocked pass its blocks'
+    into the team's sums; the job's scalars in args."""
+    ctl, res, args, sums = team
     if kind == ELEMENTS or kind == PROBE:
         element_item(m, d, team, kind, i)
     elif kind == ASSEMBLY_CONTACT:
         _assembly_or_contact(m, d, i, args[0], args[1], res[0])
+    elif kind == GATHER:
+        _gather_item(i, d.fe, m.node_ptr, m.node_slot, d.mass, d.dx_prev, d.f_int, m.f_nodal,
+                     args[0], d.f_ext, sums)
+    elif sums.shape[0] > 0:
+        _move_item(i, m.X, m.bc_ptr, m.bc_dofs, m.bc_vals, args[0], d.mass, d.f_ext, d.f_int,
+                   args[1], args[2], args[3], args[4], args[5], d.x, d.v, d.v_old, d.dx_prev,
+                   d.react, sums)
     else:
         res[i, 0], res[i, 1], res[i, 2], res[i, 3], res[i, 4] = _move_part(
             i, m.X, m.bc_ptr, m.bc_dofs, m.bc_vals, args[0], d.mass, d.f_ext, d.f_int, args[1],
@@ -399,20 +475,20 @@ def _run_job(m, d, team, kind, n_items):
 
 
 @njit(cache=True)
-def assemble_and_contact(m, d, t_load, t, sums, out, beside, team):
+def assemble_and_contact(m, d, t_load, t, out, beside, team):
     """The assembly (at load time t_load s) and the contact (at t s), where beside (the model
     has contact and serial nodal passes) side by side: as a job of two items for the team
     when its jobs are on, else on two threads of their own; otherwise one after the other.
     Returns (num, den, w_old, hit, rigid, n_runs) (see assemble, contact)."""
     if beside and team[0][ON] != 0:
-        ctl, res, args = team
+        ctl, res, args, _ = team
         args[0], args[1] = t_load, t
         _run_job(m, d, team, ASSEMBLY_CONTACT, 2)
         r = res[0]
         return r[0], r[1], r[2], r[3] > 0.0, r[4] > 0.0, int(r[5])
     if beside:
         return assemble_beside_contact(m, d, t_load, t, out)
-    num, den, w_ext_old = assemble(m, d, t_load, sums)
+    num, den, w_ext_old = assemble(m, d, t_load, team)
     hit, rigid, n_runs = contact(m, d, t)
     return num, den, w_ext_old, hit, rigid, n_runs
 
@@ -486,7 +562,7 @@ def stable_step(d, c, dt_elem, lam_e, lam_hat, lam_c, lam_new, t):
 
 
 @njit(cache=True)
-def motion(m, d, c, t, dt, dt_prev, num, den, w_ext_old, e_hg, sums, team):
+def motion(m, d, c, t, dt, dt_prev, num, den, w_ext_old, e_hg, team):
     """Integration, boundary conditions and bookkeeping of the step from t (s) over dt (s),
     one pass over the nodes (_move_node): the damping alpha (fixed, or Underwood's adaptive
     dynamic relaxation from the Rayleigh quotient num / den of the last increment, see
@@ -494,8 +570,9 @@ def motion(m, d, c, t, dt, dt_prev, num, den, w_ext_old, e_hg, sums, team):
     exactly on their targets at t + dt and their reactions, x^{n+1} = x^n + dt v^{n+1/2}; the
     energies (kinetic at step n, damping, hourglass e_hg J, the external work of the last step,
     trapezoidal like the element work in e_int, from w_ext_old J, the work term of the loads it
-    started with), the bodies' impulse and the clock. With the team's jobs on, the serial
-    pass's parts are a job. Returns the kinetic energy (J)."""
+    started with), the bodies' impulse and the clock. The pass is serial, or over the blocks
+    of the team's sums; with the team's jobs on, its halves or runs of its blocks are a job.
+    Returns the kinetic energy (J)."""
     dt_avg = dt if dt_prev == 0.0 else 0.5 * (dt + dt_prev)
     alpha = c.damping
     if c.adaptive_dr:
@@ -507,21 +584,25 @@ def motion(m, d, c, t, dt, dt_prev, num, den, w_ext_old, e_hg, sums, team):
     c1 = 1.0 - 0.5 * alpha * dt_avg
     c2 = 1.0 / (1.0 + 0.5 * alpha * dt_avg)
     amp = interp(min(t + dt, c.hold_time), m.bc_t, m.bc_v)
-    if sums.shape[0] > 0:
+    ctl, res, args, sums = team
+    if ctl[ON] != 0:
+        args[0], args[1], args[2], args[3], args[4], args[5] = amp, dt, dt_avg, alpha, c1, c2
+        if sums.shape[0] > 0:
+            _run_job(m, d, team, MOTION, block_items(sums.shape[0]))
+            pv, pbc, w_ext_new, ke, wbc = _move_totals(sums)
+        else:
+            _run_job(m, d, team, MOTION, 2)  # the two halves of _move_part
+            pv = pbc = w_ext_new = ke = wbc = 0.0
+            for k in range(2):
+                pv += res[k, 0]
+                pbc += res[k, 1]
+                w_ext_new += res[k, 2]
+                ke += res[k, 3]
+                wbc += res[k, 4]
+    elif sums.shape[0] > 0:
         pv, pbc, w_ext_new, ke, wbc = _move_blocks(
             m.X, m.bc_ptr, m.bc_dofs, m.bc_vals, amp, d.mass, d.f_ext, d.f_int, dt, dt_avg,
             alpha, c1, c2, d.x, d.v, d.v_old, d.dx_prev, d.react, sums)
-    elif team[0][ON] != 0:
-        ctl, res, args = team
-        args[0], args[1], args[2], args[3], args[4], args[5] = amp, dt, dt_avg, alpha, c1, c2
-        _run_job(m, d, team, MOTION, 2)  # the two halves of _move_part
-        pv = pbc = w_ext_new = ke = wbc = 0.0
-        for k in range(2):
-            pv += res[k, 0]
-            pbc += res[k, 1]
-            w_ext_new += res[k, 2]
-            ke += res[k, 3]
-            wbc += res[k, 4]
     else:
         pv, pbc, w_ext_new, ke, wbc = _move_serial(
             m.X, m.bc_ptr, m.bc_dofs, m.bc_vals, amp, d.mass, d.f_ext, d.f_int, dt, dt_avg,
@@ -545,12 +626,9 @@ def _steps(m, d, c, team):
     """The step loop of :func:`advance` (its results), the parallel phases as the team's jobs
     when team's jobs are on."""
     steps = 0
-    nn = d.mass.shape[0]
-    nblocks = (nn + NODE_BLOCK - 1) // NODE_BLOCK if nn >= NODAL_PARALLEL_MIN else 0
-    sums = np.zeros((nblocks, _N_SUMS))  # the blocks' sums (none for serial passes)
     out = np.zeros(6)  # assemble_beside_contact's results
     # the contact beside a serial assembly, where the model has contact to run
-    beside = nblocks == 0 and (m.contact_nodes.shape[0] > 0 or d.cpt_elem.shape[0] > 0)
+    beside = team[3].shape[0] == 0 and (m.contact_nodes.shape[0] > 0 or d.cpt_elem.shape[0] > 0)
     stiffening = stiffening_bound(m.prony_g)  # 1 without a Prony series
     while d.clock[CK_T] < c.t_end * (1.0 - 1e-12) - 1e-15 and (
             c.land or d.clock[CK_T] + d.clock[CK_DT] <= c.t_end * (1.0 + 1e-12)):
@@ -564,7 +642,7 @@ def _steps(m, d, c, team):
         t = d.clock[CK_T]
         keep_damage(d, c.global_every, n_deleted)  # the contact may damage the cut elements
         num, den, w_ext_old, hit, rigid, n_runs = assemble_and_contact(
-            m, d, min(t, c.hold_time), t, sums, out, beside, team)
+            m, d, min(t, c.hold_time), t, out, beside, team)
         add_contact_forces(m, d, rigid, n_runs)
         lam_inc = num / den if den > 0.0 else 0.0
         lam_e = 4.0 / (dt_elem * dt_elem)  # the element bound's frequency^2 (0: no element)
@@ -574,7 +652,7 @@ def _steps(m, d, c, team):
         dt_crit, dt = stable_step(d, c, dt_elem, lam_e, lam_hat, lam_c, lam_new, t)
         if c.dt_fixed > dt_crit:
             return DT_ABOVE_STABLE, steps
-        ke = motion(m, d, c, t, dt, dt_prev, num, den, w_ext_old, e_hg, sums, team)
+        ke = motion(m, d, c, t, dt, dt_prev, num, den, w_ext_old, e_hg, team)
         steps += 1
         if team[0][FAULT] != 0:
             return RAISED, steps
@@ -633,8 +711,7 @@ def _team_region(m, d, c, team, out):
 @njit(cache=True)
 def uses_team(m, d, threads):
     """Whether :func:`advance` on threads runs as a team (see there)."""
-    return (threads > 1 and d.mass.shape[0] < NODAL_PARALLEL_MIN and m.dndx.shape[1] == 1
-            and m.prony_g.shape[0] == 0)
+    return threads > 1 and m.dndx.shape[1] == 1 and m.prony_g.shape[0] == 0
 
 
 @njit(cache=True, nogil=True)  # the node's executor runs while a worker steps
@@ -651,11 +728,11 @@ def advance(m, d, c, threads):
     sampled load cell reads).
 
     threads: numba's threads for the call (numba.get_num_threads(), which a cached function
-    cannot ask). On more than one, a model of one-point elements without a Prony series and
-    with serial nodal passes runs the call in one parallel region, a team of two threads
-    (:mod:`team`); others open a region per parallel phase. Both give the same bits.
+    cannot ask). On more than one, a model of one-point elements without a Prony series runs
+    the call in one parallel region, a team of two threads (:mod:`team`); others open a
+    region per parallel phase. Both give the same bits.
     """
-    team = new_team()
+    team = new_team(node_blocks(d.mass.shape[0]))
     if uses_team(m, d, threads):
         team[0][ON] = 1
         out = np.zeros(2, np.int64)

@@ -131,10 +131,12 @@ def backoff(polls):
 
 
 @njit(cache=True)
-def new_team():
+def new_team(n_blocks=0):
     """(ctl (_NCTL,) int64, res (MAX_ITEMS, 8) float64 the items' results, args (8,) float64
-    the job's scalars), zeroed: no job yet, jobs off."""
-    return (np.zeros(_NCTL, np.int64), np.zeros((MAX_ITEMS, 8)), np.zeros(8))
+    the job's scalars, sums (n_blocks, 8) float64 the sums of the blocks of a blocked nodal
+    pass), zeroed: no job yet, jobs off."""
+    return (np.zeros(_NCTL, np.int64), np.zeros((MAX_ITEMS, 8)), np.zeros(8),
+            np.zeros((n_blocks, 8)))
 
 
 
@@ -203,7 +205,7 @@ def element_item(m, d, team, kind, r):
     """Run r of the element kernel's runs: on the state (ELEMENTS; args[0] dt_prev s) or on
     the probe's scratch (PROBE; at d.gs_x if args[1] else d.x, dt_prev 0); its results
     (dt_min, inverted, first inverted, hourglass energy) into res[r]."""
-    ctl, res, args = team
+    ctl, res, args, _ = team
     ne = m.conn.shape[0]
     nr = one_point_runs(ne)
     fail = failure_stress(m.params, not m.has_cut)
@@ -226,7 +228,7 @@ def element_job(m, d, team, kind, dt_prev, at_probe):
     posts the runs, works on them, waits, and combines the runs' results in run order as
     element_kernel's parallel loop does. Returns (dt_min, inverted, first inverted, hourglass
     energy)."""
-    ctl, res, args = team
+    ctl, res, args, _ = team
     ne = m.conn.shape[0]
     nr = one_point_runs(ne)
     args[0] = dt_prev
