@@ -27,8 +27,8 @@ verify: venv
 	$(PY) -m corneal_cut_sim demo
 
 # two test processes (each with its own DDS domain), whole modules in collection order: the twin
-# experiments' module (collected first, test/conftest.py) runs on one from the start while the
-# rest of the suite runs on the other
+# experiments' two modules (collected first, test/conftest.py) start at once, one on each, and
+# the rest of the suite fills in after them
 test: venv
 	$(PY) -m pytest -q -n 2 --dist loadscope --no-loadscope-reorder
 

@@ -17,10 +17,10 @@ os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
 
 #: modules collected first: under `make test` (two workers, whole modules, in collection order)
-#: the first goes to a worker at once. The twin experiments' module (about ten minutes of FE runs
-#: in one module fixture) is the longest, so it starts at the beginning and the rest of the
-#: suite runs beside it on the other worker.
-FIRST_MODULES = ("test_discrepancy_twin.py",)
+#: the first two go to the two workers at once. The twin experiments' two modules (each a module
+#: fixture of FE runs, minutes long) are the longest, so they start at the beginning, one on
+#: each worker, and the rest of the suite fills in after them.
+FIRST_MODULES = ("test_discrepancy_twin.py", "test_discrepancy_twin_sensor.py")
 
 
 def pytest_collection_modifyitems(config, items):
