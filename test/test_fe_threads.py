@@ -23,9 +23,9 @@ from corneal_cut_sim.fe.solver import ExplicitSolver
 from corneal_cut_sim.fe.stepper import NODAL_PARALLEL_MIN, uses_team
 mesh = box_mesh(*DIMS, (4e-3, 2e-3, 2e-3))
 loads = Loads(pressures=[("z1", 3e3)], fixed=[("z0", "xyz")])
-s = ExplicitSolver(build_model(mesh, CorneaMaterial(), loads), damping=50.0)
+s = ExplicitSolver(build_model(mesh, CorneaMaterial(**MAT), loads), damping=50.0)
 s.step(STEPS)
-dr = ExplicitSolver(build_model(mesh, CorneaMaterial(), loads), adaptive_dr=True)
+dr = ExplicitSolver(build_model(mesh, CorneaMaterial(**MAT), loads), adaptive_dr=True)
 dr.step(STEPS)
 print(json.dumps({"threads": numba.get_num_threads(),
                   "blocks": bool(mesh.n_nodes >= NODAL_PARALLEL_MIN),
@@ -35,9 +35,9 @@ print(json.dumps({"threads": numba.get_num_threads(),
 """
 
 
-def _run(threads, dims=(8, 4, 4), steps=300):
+def _run(threads, dims=(8, 4, 4), steps=300, material=None):
     env = dict(os.environ, NUMBA_NUM_THREADS=str(threads))
-    script = f"DIMS, STEPS = {tuple(dims)}, {int(steps)}\n" + _SCRIPT
+    script = f"DIMS, STEPS, MAT = {tuple(dims)}, {int(steps)}, {dict(material or {})!r}\n" + _SCRIPT
     out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True,
                          timeout=600, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
@@ -60,6 +60,19 @@ def test_blocked_nodal_passes_bit_identical_on_one_and_two_threads():
     bits."""
     one, two = _run(1, (40, 40, 40), 20), _run(2, (40, 40, 40), 20)
     assert one["blocks"] and two["threads"] == 2
+    assert two["team"] and not one["team"]
+    assert one["x"] == two["x"] and one["t"] == two["t"]
+    u1, u2 = np.array(one["u_dr"]), np.array(two["u_dr"])
+    assert np.abs(u1).max() > 0
+    np.testing.assert_array_equal(u1, u2)
+    assert one["t_dr"] == two["t_dr"]
+
+
+def test_prony_model_bit_identical_on_one_and_two_threads():
+    """A material with a Prony series: its overstress is a job of the team on 2 threads, a
+    region of its own on 1; the same bits."""
+    mat = {"prony_g": (0.4, 0.2), "prony_tau_s": (1e-3, 1e-2)}
+    one, two = _run(1, material=mat), _run(2, material=mat)
     assert two["team"] and not one["team"]
     assert one["x"] == two["x"] and one["t"] == two["t"]
     u1, u2 = np.array(one["u_dr"]), np.array(two["u_dr"])

@@ -28,7 +28,9 @@ from corneal_cut_sim.fe.material import P_G0
 from corneal_cut_sim.fe.team import (ELEMENTS, FAULT, ON, PROBE, ROLE, STOP, atomic_add,
                                      atomic_store, claim, element_item, element_job, finish,
                                      new_team, next_job, post, wait_done)
-from corneal_cut_sim.fe.viscoelastic import stiffening_bound, viscoelastic_forces
+from corneal_cut_sim.fe.element_kernel import one_point_runs
+from corneal_cut_sim.fe.viscoelastic import (stable_step_factor, stiffening_bound,
+                                             viscoelastic_forces, viscoelastic_run)
 
 
 #: The nodal passes: two per step, each fused over the nodes (gather and loads; velocity,
@@ -280,9 +282,9 @@ def _move_item(i, X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_int, dt, dt_a
 # -- the phases of a step: m ModelArrays (read-only), d State (updated in place), c Controls --
 @njit(cache=True)
 def forces(m, d, dt_prev, team):
-    """Forces: the element kernel, fe (ne, 8, 3) at the current x, damage on the way (a job
-    for the team when its jobs are on, see :mod:`team`), then the Prony overstress if the
-    material has one. Returns (the elements' critical step s, inverted elements, first
+    """Forces: the element kernel, fe (ne, 8, 3) at the current x, damage on the way, then the
+    Prony overstress if the material has one (each a job for the team when its jobs are on,
+    see :mod:`team`). Returns (the elements' critical step s, inverted elements, first
     inverted, hourglass energy J)."""
     if team[0][ON] != 0:
         dt_elem, n_inv, first_inv, e_hg = element_job(m, d, team, ELEMENTS, dt_prev, False)
@@ -295,7 +297,11 @@ def forces(m, d, dt_prev, team):
             d.x, d.v, dt_prev, d.alive,
             # Data out
             d.fe, d.frames, d.e_int, d.e_strain, d.sig_vm, d.dt_e, d.dmg, d.eps0)
-    if m.prony_g.shape[0] > 0:
+    if m.prony_g.shape[0] > 0 and team[0][ON] != 0:
+        team[2][0] = dt_prev
+        _run_job(m, d, team, PRONY, one_point_runs(m.conn.shape[0]))
+        dt_elem *= stable_step_factor(m.prony_g)
+    elif m.prony_g.shape[0] > 0:
         dt_elem *= viscoelastic_forces(
             m.conn, m.g_mean, m.volume, m.prony_g, m.prony_tau, m.params[P_G0],
             d.x, d.v, dt_prev, d.alive, d.dmg,
@@ -430,10 +436,12 @@ def _assembly_or_contact(m, d, k, t_load, t, out):
 
 #: the team's job kinds of the stepper: the assembly beside the contact (items 0 and 1,
 #: _assembly_or_contact), the motion (its two halves, _move_part, or runs of its blocks,
-#: _move_item), the blocked gather (runs of its blocks, _gather_item)
+#: _move_item), the blocked gather (runs of its blocks, _gather_item), the Prony overstress
+#: (runs of the elements, viscoelastic.viscoelastic_run)
 ASSEMBLY_CONTACT = 3
 MOTION = 4
 GATHER = 5
+PRONY = 6
 
 
 @njit(cache=True)
@@ -449,6 +457,11 @@ def _team_item(m, d, team, kind, i):
     elif kind == GATHER:
         _gather_item(i, d.fe, m.node_ptr, m.node_slot, d.mass, d.dx_prev, d.f_int, m.f_nodal,
                      args[0], d.f_ext, sums)
+    elif kind == PRONY:
+        viscoelastic_run(i, one_point_runs(m.conn.shape[0]), m.conn, m.g_mean, m.volume,
+                         m.prony_g, m.prony_tau, m.params[P_G0], d.x, d.v, args[0], d.alive,
+                         d.dmg, d.fe, d.e_int, d.e_strain, d.dt_e, d.visc_h, d.visc_e,
+                         d.visc_diss)
     elif sums.shape[0] > 0:
         _move_item(i, m.X, m.bc_ptr, m.bc_dofs, m.bc_vals, args[0], d.mass, d.f_ext, d.f_int,
                    args[1], args[2], args[3], args[4], args[5], d.x, d.v, d.v_old, d.dx_prev,
@@ -711,7 +724,7 @@ def _team_region(m, d, c, team, out):
 @njit(cache=True)
 def uses_team(m, d, threads):
     """Whether :func:`advance` on threads runs as a team (see there)."""
-    return threads > 1 and m.dndx.shape[1] == 1 and m.prony_g.shape[0] == 0
+    return threads > 1 and m.dndx.shape[1] == 1
 
 
 @njit(cache=True, nogil=True)  # the node's executor runs while a worker steps
@@ -728,9 +741,9 @@ def advance(m, d, c, threads):
     sampled load cell reads).
 
     threads: numba's threads for the call (numba.get_num_threads(), which a cached function
-    cannot ask). On more than one, a model of one-point elements without a Prony series runs
-    the call in one parallel region, a team of two threads (:mod:`team`); others open a
-    region per parallel phase. Both give the same bits.
+    cannot ask). On more than one, a model of one-point elements runs the call in one
+    parallel region, a team of two threads (:mod:`team`); others open a region per parallel
+    phase. Both give the same bits.
     """
     team = new_team(node_blocks(d.mass.shape[0]))
     if uses_team(m, d, threads):

@@ -90,19 +90,42 @@ def viscoelastic_forces(conn, g_mean, volume, prony_g, prony_tau, g0_pa,
     (ne,) by their dissipation over the step (J), and scales dt_e (ne,) s by
     :func:`stable_step_factor`. Deleted elements keep their state. Returns that factor (-).
     """
-    nt = prony_g.shape[0]
     coef = carray(stack_f64(_NSCRATCH), (MAX_TERMS, _NCOEF))
-    for i in range(nt):  # the same for every element: once per step
+    _coefficients(prony_g, prony_tau, g0_pa, dt_prev, coef)
+    factor = stable_step_factor(prony_g)
+    _branches(conn, g_mean, volume, prony_g.shape[0], coef, factor, x, v, dt_prev, alive, dmg,
+              fe, e_int, e_strain, dt_e, visc_h, visc_e, visc_diss)
+    return factor
+
+
+@njit(cache=True)
+def viscoelastic_run(r, nr, conn, g_mean, volume, prony_g, prony_tau, g0_pa,
+                     x, v, dt_prev, alive, dmg,
+                     fe, e_int, e_strain, dt_e, visc_h, visc_e, visc_diss):
+    """Run r of nr of :func:`viscoelastic_forces` (a team's item): elements r ne // nr ..
+    (r + 1) ne // nr - 1, the same bits as the whole call on them. Returns the step's factor
+    (-)."""
+    coef = carray(stack_f64(_NSCRATCH), (MAX_TERMS, _NCOEF))
+    _coefficients(prony_g, prony_tau, g0_pa, dt_prev, coef)
+    factor = stable_step_factor(prony_g)
+    ne = conn.shape[0]
+    for e in range(r * ne // nr, (r + 1) * ne // nr):
+        _branch(e, conn, g_mean, volume, prony_g.shape[0], coef, factor, x, v, dt_prev, alive,
+                dmg, fe, e_int, e_strain, dt_e, visc_h, visc_e, visc_diss)
+    return factor
+
+
+@njit(cache=True, inline="always")
+def _coefficients(prony_g, prony_tau, g0_pa, dt_prev, coef):
+    """The terms' per-step coefficients into coef (MAX_TERMS, 4): decay a, increment gain
+    2 g G0 phi, 1 / (2 k), dt / (2 k tau) (k = 2 g G0), the same for every element."""
+    for i in range(prony_g.shape[0]):
         k = 2.0 * prony_g[i] * g0_pa
         r = dt_prev / prony_tau[i]
         coef[i, 0] = math.exp(-r)
         coef[i, 1] = k * (-math.expm1(-r) / r if r > 0.0 else 1.0)
         coef[i, 2] = 0.5 / k
         coef[i, 3] = 0.5 * dt_prev / (k * prony_tau[i])
-    factor = stable_step_factor(prony_g)
-    _branches(conn, g_mean, volume, nt, coef, factor, x, v, dt_prev, alive, dmg, fe, e_int,
-              e_strain, dt_e, visc_h, visc_e, visc_diss)
-    return factor
 
 
 @njit(parallel=True, cache=True)
@@ -111,8 +134,15 @@ def _branches(conn, g_mean, volume, nt, coef, factor, x, v, dt_prev, alive, dmg,
     """The element loop of :func:`viscoelastic_forces`; coef (MAX_TERMS, 4) the terms'
     per-step coefficients."""
     for e in prange(conn.shape[0]):
-        if alive[e] == 0:
-            continue
+        _branch(e, conn, g_mean, volume, nt, coef, factor, x, v, dt_prev, alive, dmg, fe,
+                e_int, e_strain, dt_e, visc_h, visc_e, visc_diss)
+
+
+@njit(cache=True, inline="always")
+def _branch(e, conn, g_mean, volume, nt, coef, factor, x, v, dt_prev, alive, dmg, fe, e_int,
+            e_strain, dt_e, visc_h, visc_e, visc_diss):
+    """Element e of :func:`viscoelastic_forces` (nothing if it is deleted)."""
+    if alive[e] != 0:
         f00, f01, f02, f10, f11, f12, f20, f21, f22 = deformation_gradient(x, conn, g_mean, e, 0)
         E = _green(f00, f01, f02, f10, f11, f12, f20, f21, f22)
         s0 = s1 = s2 = s3 = s4 = s5 = 0.0
@@ -161,7 +191,6 @@ def _branches(conn, g_mean, volume, nt, coef, factor, x, v, dt_prev, alive, dmg,
         e_strain[e] += stored * w
         visc_diss[e] += diss * w
         dt_e[e] *= factor
-    return factor
 
 
 @njit(parallel=True, cache=True)
