@@ -17,6 +17,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from corneal_cut_sim.fe.element_kernel import one_point_runs
 from corneal_cut_sim.fe.global_step import global_estimate, keep_damage, node_force
 from corneal_cut_sim.fe.kernels import (CK_ALPHA, CK_DT, CK_DTCRIT, CK_GS_LAM, CK_HELD,
                                         CK_STEPS, CK_T, DT_ABOVE_STABLE, EN_DAMP, EN_EXT,
@@ -28,7 +29,6 @@ from corneal_cut_sim.fe.material import P_G0
 from corneal_cut_sim.fe.team import (ELEMENTS, FAULT, ON, PROBE, ROLE, STOP, atomic_add,
                                      atomic_store, claim, element_item, element_job, finish,
                                      new_team, next_job, post, wait_done)
-from corneal_cut_sim.fe.element_kernel import one_point_runs
 from corneal_cut_sim.fe.viscoelastic import (stable_step_factor, stiffening_bound,
                                              viscoelastic_forces, viscoelastic_run)
 
@@ -286,7 +286,8 @@ def forces(m, d, dt_prev, team):
     Prony overstress if the material has one (each a job for the team when its jobs are on,
     see :mod:`team`). Returns (the elements' critical step s, inverted elements, first
     inverted, hourglass energy J)."""
-    if team[0][ON] != 0:
+    ctl, res, args, _ = team
+    if ctl[ON] != 0:
         dt_elem, n_inv, first_inv, e_hg = element_job(m, d, team, ELEMENTS, dt_prev, False)
     else:
         dt_elem, n_inv, first_inv, e_hg = element_forces(
@@ -297,8 +298,8 @@ def forces(m, d, dt_prev, team):
             d.x, d.v, dt_prev, d.alive,
             # Data out
             d.fe, d.frames, d.e_int, d.e_strain, d.sig_vm, d.dt_e, d.dmg, d.eps0)
-    if m.prony_g.shape[0] > 0 and team[0][ON] != 0:
-        team[2][0] = dt_prev
+    if m.prony_g.shape[0] > 0 and ctl[ON] != 0:
+        args[0] = dt_prev
         _run_job(m, d, team, PRONY, one_point_runs(m.conn.shape[0]))
         dt_elem *= stable_step_factor(m.prony_g)
     elif m.prony_g.shape[0] > 0:
@@ -462,11 +463,11 @@ def _team_item(m, d, team, kind, i):
                          m.prony_g, m.prony_tau, m.params[P_G0], d.x, d.v, args[0], d.alive,
                          d.dmg, d.fe, d.e_int, d.e_strain, d.dt_e, d.visc_h, d.visc_e,
                          d.visc_diss)
-    elif sums.shape[0] > 0:
+    elif sums.shape[0] > 0:  # MOTION over runs of the blocks
         _move_item(i, m.X, m.bc_ptr, m.bc_dofs, m.bc_vals, args[0], d.mass, d.f_ext, d.f_int,
                    args[1], args[2], args[3], args[4], args[5], d.x, d.v, d.v_old, d.dx_prev,
                    d.react, sums)
-    else:
+    else:  # MOTION, a half of the nodes
         res[i, 0], res[i, 1], res[i, 2], res[i, 3], res[i, 4] = _move_part(
             i, m.X, m.bc_ptr, m.bc_dofs, m.bc_vals, args[0], d.mass, d.f_ext, d.f_int, args[1],
             args[2], args[3], args[4], args[5], d.x, d.v, d.v_old, d.dx_prev, d.react)
@@ -640,8 +641,9 @@ def _steps(m, d, c, team):
     when team's jobs are on."""
     steps = 0
     out = np.zeros(6)  # assemble_beside_contact's results
+    sums = team[3]  # the blocks' sums of blocked nodal passes (no rows: serial passes)
     # the contact beside a serial assembly, where the model has contact to run
-    beside = team[3].shape[0] == 0 and (m.contact_nodes.shape[0] > 0 or d.cpt_elem.shape[0] > 0)
+    beside = sums.shape[0] == 0 and (m.contact_nodes.shape[0] > 0 or d.cpt_elem.shape[0] > 0)
     stiffening = stiffening_bound(m.prony_g)  # 1 without a Prony series
     while d.clock[CK_T] < c.t_end * (1.0 - 1e-12) - 1e-15 and (
             c.land or d.clock[CK_T] + d.clock[CK_DT] <= c.t_end * (1.0 + 1e-12)):
