@@ -43,15 +43,21 @@ def _run(threads, dims=(8, 4, 4), steps=300, material=None):
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def test_one_and_two_threads_bit_identical():
-    """Fixed damping and dynamic relaxation: bit-identical positions and times."""
-    one, two = _run(1), _run(2)
-    assert one["threads"] == 1 and two["threads"] == 2 and not one["blocks"]
+def _assert_same_bits(one, two):
+    """The two runs' fixed-damping positions and times, and their dynamic relaxation's
+    displacements (not all zero) and times, are bit-identical."""
     assert one["x"] == two["x"] and one["t"] == two["t"]
     u1, u2 = np.array(one["u_dr"]), np.array(two["u_dr"])
     assert np.abs(u1).max() > 0
     np.testing.assert_array_equal(u1, u2)
     assert one["t_dr"] == two["t_dr"]
+
+
+def test_one_and_two_threads_bit_identical():
+    """Fixed damping and dynamic relaxation: bit-identical positions and times."""
+    one, two = _run(1), _run(2)
+    assert one["threads"] == 1 and two["threads"] == 2 and not one["blocks"]
+    _assert_same_bits(one, two)
 
 
 def test_blocked_nodal_passes_bit_identical_on_one_and_two_threads():
@@ -61,11 +67,7 @@ def test_blocked_nodal_passes_bit_identical_on_one_and_two_threads():
     one, two = _run(1, (40, 40, 40), 20), _run(2, (40, 40, 40), 20)
     assert one["blocks"] and two["threads"] == 2
     assert two["team"] and not one["team"]
-    assert one["x"] == two["x"] and one["t"] == two["t"]
-    u1, u2 = np.array(one["u_dr"]), np.array(two["u_dr"])
-    assert np.abs(u1).max() > 0
-    np.testing.assert_array_equal(u1, u2)
-    assert one["t_dr"] == two["t_dr"]
+    _assert_same_bits(one, two)
 
 
 def test_prony_model_bit_identical_on_one_and_two_threads():
@@ -74,11 +76,7 @@ def test_prony_model_bit_identical_on_one_and_two_threads():
     mat = {"prony_g": (0.4, 0.2), "prony_tau_s": (1e-3, 1e-2)}
     one, two = _run(1, material=mat), _run(2, material=mat)
     assert two["team"] and not one["team"]
-    assert one["x"] == two["x"] and one["t"] == two["t"]
-    u1, u2 = np.array(one["u_dr"]), np.array(two["u_dr"])
-    assert np.abs(u1).max() > 0
-    np.testing.assert_array_equal(u1, u2)
-    assert one["t_dr"] == two["t_dr"]
+    _assert_same_bits(one, two)
 
 
 def test_mass_scaling_reaches_target_step():
