@@ -3,6 +3,8 @@ kernel alone, and of a bare hex8 neo-Hookean force kernel timed in the same run,
 ~2k, 10k and 80k elements on 1 and 2 threads."""
 import json
 import math
+import os
+import platform
 import time
 
 import numba
@@ -140,11 +142,47 @@ def run(sizes=(2000, 10000, 80000), threads=(1, 2), min_time=0.5, progress=None)
             if progress:
                 progress(row)
     numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
-    return {"results": results, "machine_threads": numba.config.NUMBA_NUM_THREADS}
+    return {"results": results, "machine_threads": numba.config.NUMBA_NUM_THREADS,
+            "host": host()}
+
+
+def host():
+    """What the figures depend on besides the code: {'cpu' (model name), 'cpu_family' (int or
+    None), 'cpus' (usable by this process), 'threading_layer' (numba's, once a parallel kernel
+    has run, else None), 'omp_wait_policy'}. The cost of a parallel region, which decides the
+    step on small models, follows the threading layer and the wait policy."""
+    cpu, family = platform.processor() or platform.machine(), None
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                key, _, value = line.partition(":")
+                if key.strip() == "model name":
+                    cpu = value.strip()
+                elif key.strip() == "cpu family":
+                    family = int(value)
+                if line.strip() == "":  # the first processor's block ends
+                    break
+    except OSError:
+        pass
+    try:
+        layer = numba.threading_layer()
+    except ValueError:  # no parallel kernel has run in this process
+        layer = None
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return {"cpu": cpu, "cpu_family": family, "cpus": cpus, "threading_layer": layer,
+            "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY")}
+
+
+def format_host(h):
+    """One line naming the host of a bench report."""
+    family = f" (family {h['cpu_family']})" if h["cpu_family"] is not None else ""
+    return (f"host: {h['cpu']}{family}, {h['cpus']} CPUs; numba's {h['threading_layer']} "
+            f"threading layer, OMP_WAIT_POLICY={h['omp_wait_policy']}")
 
 
 def format_table(report):
-    lines = [f"{'elements':>9} {'threads':>7} {'M elem-steps/s':>15} {'bare kernel M/s':>16} "
+    lines = [format_host(report["host"]),
+             f"{'elements':>9} {'threads':>7} {'M elem-steps/s':>15} {'bare kernel M/s':>16} "
              f"{'ratio':>6} {'step ms':>8} {'element kernel M/s':>19} {'kernel ms':>9}"]
     for r in report["results"]:
         lines.append(f"{r['elements']:>9} {r['threads']:>7} {r['element_steps_per_s'] / 1e6:>15.2f} "

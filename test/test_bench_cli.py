@@ -12,6 +12,10 @@ def test_bench_json_structure(capsys):
     assert 1800 <= row["elements"] <= 2200 and row["threads"] == 1
     assert row["element_steps_per_s"] > 0 and row["bare_kernel_element_steps_per_s"] > 0
     assert 0 < row["ratio_to_bare"]
+    host = report["host"]  # what the figures depend on besides the code
+    assert host["cpu"] and host["cpus"] >= 1 and host["threading_layer"] in ("omp", "tbb",
+                                                                            "workqueue")
+    assert host["omp_wait_policy"]  # the package's default (PASSIVE), or the user's
 
 
 def test_bench_rejects_unknown_size(capsys):
