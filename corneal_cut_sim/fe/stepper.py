@@ -172,37 +172,25 @@ def _block_total(sums, j):
     return t
 
 
-@njit(cache=True, inline="always")
-def _gather_block(b, fe_rows, node_ptr, node_slot, mass, dx_prev, f_int, f_nodal, lam, f_ext,
-                  sums):
-    """_gather_node over node block b, its (num, den, w) into sums[b, :3]."""
-    num = den = w = 0.0
-    for n in range(b * NODE_BLOCK, min(mass.shape[0], (b + 1) * NODE_BLOCK)):
-        num, den, w = _gather_node(n, fe_rows, node_ptr, node_slot, mass, dx_prev, f_int,
-                                   f_nodal, lam, f_ext, num, den, w)
-    sums[b, 0], sums[b, 1], sums[b, 2] = num, den, w
+@njit(cache=True)
+def _gather_item(i, fe, node_ptr, node_slot, mass, dx_prev, f_int, f_nodal, lam, f_ext, sums):
+    """Item i of the blocked gather (a team's item, or an iteration of _gather_blocks): its
+    blocks (_item_blocks), each block's (num, den, w) into sums[b, :3]."""
+    fe_rows = fe.reshape((fe.shape[0] * 8, 3))
+    b0, b1 = _item_blocks(i, sums.shape[0])
+    for b in range(b0, b1):
+        num = den = w = 0.0
+        for n in range(b * NODE_BLOCK, min(mass.shape[0], (b + 1) * NODE_BLOCK)):
+            num, den, w = _gather_node(n, fe_rows, node_ptr, node_slot, mass, dx_prev, f_int,
+                                       f_nodal, lam, f_ext, num, den, w)
+        sums[b, 0], sums[b, 1], sums[b, 2] = num, den, w
 
 
 @njit(cache=True, parallel=True)
 def _gather_blocks(fe, node_ptr, node_slot, mass, dx_prev, f_int, f_nodal, lam, f_ext, sums):
-    """_gather_node over blocks of NODE_BLOCK nodes in parallel; sums (nblocks, 8) the
-    blocks' sums. Returns (num, den, w), the blocks' sums added in block order."""
-    fe_rows = fe.reshape((fe.shape[0] * 8, 3))
-    for b in prange(sums.shape[0]):
-        _gather_block(b, fe_rows, node_ptr, node_slot, mass, dx_prev, f_int, f_nodal, lam, f_ext,
-                      sums)
-    return _block_total(sums, 0), _block_total(sums, 1), _block_total(sums, 2)
-
-
-@njit(cache=True)
-def _gather_item(i, fe, node_ptr, node_slot, mass, dx_prev, f_int, f_nodal, lam, f_ext, sums):
-    """Item i of the gather as a team's job: its blocks (_item_blocks), their sums into
-    sums."""
-    fe_rows = fe.reshape((fe.shape[0] * 8, 3))
-    b0, b1 = _item_blocks(i, sums.shape[0])
-    for b in range(b0, b1):
-        _gather_block(b, fe_rows, node_ptr, node_slot, mass, dx_prev, f_int, f_nodal, lam, f_ext,
-                      sums)
+    """The items of the blocked gather in parallel, the blocks' sums into sums (nblocks, 8)."""
+    for i in prange(block_items(sums.shape[0])):
+        _gather_item(i, fe, node_ptr, node_slot, mass, dx_prev, f_int, f_nodal, lam, f_ext, sums)
 
 
 @njit(cache=True)
@@ -239,44 +227,28 @@ def _move_serial(X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_int, dt, dt_av
     return (0.0 + s0) + pv, (0.0 + s1) + pbc, (0.0 + s2) + w, (0.0 + s3) + ke, (0.0 + s4) + wbc
 
 
-@njit(cache=True, inline="always")
-def _move_block(b, X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_int, dt, dt_avg, alpha, c1,
-                c2, x, v, v_old, dx_prev, react, sums):
-    """_move_node over node block b, its (pv, pbc, w, ke, wbc) into sums[b, :5]."""
-    pv = pbc = w = ke = wbc = 0.0
-    for n in range(b * NODE_BLOCK, min(mass.shape[0], (b + 1) * NODE_BLOCK)):
-        pv, pbc, w, ke, wbc = _move_node(n, X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext,
-                                         f_int, dt, dt_avg, alpha, c1, c2, x, v, v_old,
-                                         dx_prev, react, pv, pbc, w, ke, wbc)
-    sums[b, 0], sums[b, 1], sums[b, 2], sums[b, 3], sums[b, 4] = pv, pbc, w, ke, wbc
+@njit(cache=True)
+def _move_item(i, X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_int, dt, dt_avg, alpha, c1,
+               c2, x, v, v_old, dx_prev, react, sums):
+    """Item i of the blocked motion (a team's item, or an iteration of _move_blocks): its
+    blocks (_item_blocks), each block's (pv, pbc, w, ke, wbc) into sums[b, :5]."""
+    b0, b1 = _item_blocks(i, sums.shape[0])
+    for b in range(b0, b1):
+        pv = pbc = w = ke = wbc = 0.0
+        for n in range(b * NODE_BLOCK, min(mass.shape[0], (b + 1) * NODE_BLOCK)):
+            pv, pbc, w, ke, wbc = _move_node(n, X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext,
+                                             f_int, dt, dt_avg, alpha, c1, c2, x, v, v_old,
+                                             dx_prev, react, pv, pbc, w, ke, wbc)
+        sums[b, 0], sums[b, 1], sums[b, 2], sums[b, 3], sums[b, 4] = pv, pbc, w, ke, wbc
 
 
 @njit(cache=True, parallel=True)
 def _move_blocks(X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_int, dt, dt_avg, alpha, c1,
                  c2, x, v, v_old, dx_prev, react, sums):
-    """_move_node over blocks of NODE_BLOCK nodes in parallel (see _gather_blocks)."""
-    for b in prange(sums.shape[0]):
-        _move_block(b, X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_int, dt, dt_avg, alpha,
-                    c1, c2, x, v, v_old, dx_prev, react, sums)
-    return _move_totals(sums)
-
-
-@njit(cache=True)
-def _move_totals(sums):
-    """The motion's (pv, pbc, w, ke, wbc), the blocks' sums added in block order."""
-    return (_block_total(sums, 0), _block_total(sums, 1), _block_total(sums, 2),
-            _block_total(sums, 3), _block_total(sums, 4))
-
-
-@njit(cache=True)
-def _move_item(i, X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_int, dt, dt_avg, alpha, c1,
-               c2, x, v, v_old, dx_prev, react, sums):
-    """Item i of the blocked motion as a team's job: its blocks (_item_blocks), their sums
-    into sums."""
-    b0, b1 = _item_blocks(i, sums.shape[0])
-    for b in range(b0, b1):
-        _move_block(b, X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_int, dt, dt_avg, alpha,
-                    c1, c2, x, v, v_old, dx_prev, react, sums)
+    """The items of the blocked motion in parallel, the blocks' sums into sums (nblocks, 8)."""
+    for i in prange(block_items(sums.shape[0])):
+        _move_item(i, X, bc_ptr, bc_dofs, bc_vals, amp, mass, f_ext, f_int, dt, dt_avg, alpha,
+                   c1, c2, x, v, v_old, dx_prev, react, sums)
 
 
 # -- the phases of a step: m ModelArrays (read-only), d State (updated in place), c Controls --
@@ -304,7 +276,7 @@ def forces(m, d, dt_prev, team):
         dt_elem *= stable_step_factor(m.prony_g)
     elif m.prony_g.shape[0] > 0:
         dt_elem *= viscoelastic_forces(
-            m.conn, m.g_mean, m.volume, m.prony_g, m.prony_tau, m.params[P_G0],
+            one_point_runs(m.conn.shape[0]), m.conn, m.g_mean, m.volume, m.prony_g, m.prony_tau, m.params[P_G0],
             d.x, d.v, dt_prev, d.alive, d.dmg,
             d.fe, d.e_int, d.e_strain, d.dt_e, d.visc_h, d.visc_e, d.visc_diss)
     return dt_elem, n_inv, first_inv, e_hg
@@ -337,10 +309,10 @@ def assemble(m, d, t_load, team):
     if ctl[ON] != 0:
         args[0] = lam
         _run_job(m, d, team, GATHER, block_items(sums.shape[0]))
-        num, den, w_old = _block_total(sums, 0), _block_total(sums, 1), _block_total(sums, 2)
     else:
-        num, den, w_old = _gather_blocks(d.fe, m.node_ptr, m.node_slot, d.mass, d.dx_prev,
-                                         d.f_int, m.f_nodal, lam, d.f_ext, sums)
+        _gather_blocks(d.fe, m.node_ptr, m.node_slot, d.mass, d.dx_prev, d.f_int, m.f_nodal, lam,
+                       d.f_ext, sums)
+    num, den, w_old = _block_total(sums, 0), _block_total(sums, 1), _block_total(sums, 2)
     add_follower_pressure(d.x, m.facets, m.facet_elem, m.facet_p, lam, d.alive, d.f_ext)
     return num, den, w_old
 
@@ -599,24 +571,26 @@ def motion(m, d, c, t, dt, dt_prev, num, den, w_ext_old, e_hg, team):
     c2 = 1.0 / (1.0 + 0.5 * alpha * dt_avg)
     amp = interp(min(t + dt, c.hold_time), m.bc_t, m.bc_v)
     ctl, res, args, sums = team
-    if ctl[ON] != 0:
-        args[0], args[1], args[2], args[3], args[4], args[5] = amp, dt, dt_avg, alpha, c1, c2
-        if sums.shape[0] > 0:
+    if sums.shape[0] > 0:
+        if ctl[ON] != 0:
+            args[0], args[1], args[2], args[3], args[4], args[5] = amp, dt, dt_avg, alpha, c1, c2
             _run_job(m, d, team, MOTION, block_items(sums.shape[0]))
-            pv, pbc, w_ext_new, ke, wbc = _move_totals(sums)
         else:
-            _run_job(m, d, team, MOTION, 2)  # the two halves of _move_part
-            pv = pbc = w_ext_new = ke = wbc = 0.0
-            for k in range(2):
-                pv += res[k, 0]
-                pbc += res[k, 1]
-                w_ext_new += res[k, 2]
-                ke += res[k, 3]
-                wbc += res[k, 4]
-    elif sums.shape[0] > 0:
-        pv, pbc, w_ext_new, ke, wbc = _move_blocks(
-            m.X, m.bc_ptr, m.bc_dofs, m.bc_vals, amp, d.mass, d.f_ext, d.f_int, dt, dt_avg,
-            alpha, c1, c2, d.x, d.v, d.v_old, d.dx_prev, d.react, sums)
+            _move_blocks(m.X, m.bc_ptr, m.bc_dofs, m.bc_vals, amp, d.mass, d.f_ext, d.f_int, dt,
+                         dt_avg, alpha, c1, c2, d.x, d.v, d.v_old, d.dx_prev, d.react, sums)
+        pv, pbc, w_ext_new, ke, wbc = (_block_total(sums, 0), _block_total(sums, 1),
+                                       _block_total(sums, 2), _block_total(sums, 3),
+                                       _block_total(sums, 4))
+    elif ctl[ON] != 0:
+        args[0], args[1], args[2], args[3], args[4], args[5] = amp, dt, dt_avg, alpha, c1, c2
+        _run_job(m, d, team, MOTION, 2)  # the two halves of _move_part
+        pv = pbc = w_ext_new = ke = wbc = 0.0
+        for k in range(2):
+            pv += res[k, 0]
+            pbc += res[k, 1]
+            w_ext_new += res[k, 2]
+            ke += res[k, 3]
+            wbc += res[k, 4]
     else:
         pv, pbc, w_ext_new, ke, wbc = _move_serial(
             m.X, m.bc_ptr, m.bc_dofs, m.bc_vals, amp, d.mass, d.f_ext, d.f_int, dt, dt_avg,

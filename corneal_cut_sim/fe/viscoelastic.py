@@ -76,11 +76,12 @@ def _norm2(h, e, i):
             + 2.0 * (h[e, i, 3] ** 2 + h[e, i, 4] ** 2 + h[e, i, 5] ** 2))
 
 
-@njit(cache=True)
-def viscoelastic_forces(conn, g_mean, volume, prony_g, prony_tau, g0_pa,
+@njit(cache=True, parallel=True)
+def viscoelastic_forces(nr, conn, g_mean, volume, prony_g, prony_tau, g0_pa,
                         x, v, dt_prev, alive, dmg,
                         fe, e_int, e_strain, dt_e, visc_h, visc_e, visc_diss):
-    """Add the Prony overstress of every live element to fe (ne, 8, 3) N at the current x.
+    """Add the Prony overstress of every live element to fe (ne, 8, 3) N at the current x, in
+    nr runs of the elements in parallel (viscoelastic_run; any nr gives the same bits).
 
     g_mean (ne, 1, 8, 3) 1/m the elements' volume-averaged gradients and volume (ne,) m^3 (the
     model's); prony_g (nt,) fractions of g0_pa (the small-strain shear modulus, Pa), prony_tau (nt,) s,
@@ -90,20 +91,18 @@ def viscoelastic_forces(conn, g_mean, volume, prony_g, prony_tau, g0_pa,
     (ne,) by their dissipation over the step (J), and scales dt_e (ne,) s by
     :func:`stable_step_factor`. Deleted elements keep their state. Returns that factor (-).
     """
-    coef = carray(stack_f64(_NSCRATCH), (MAX_TERMS, _NCOEF))
-    _coefficients(prony_g, prony_tau, g0_pa, dt_prev, coef)
-    factor = stable_step_factor(prony_g)
-    _branches(conn, g_mean, volume, prony_g.shape[0], coef, factor, x, v, dt_prev, alive, dmg,
-              fe, e_int, e_strain, dt_e, visc_h, visc_e, visc_diss)
-    return factor
+    for r in prange(nr):
+        viscoelastic_run(r, nr, conn, g_mean, volume, prony_g, prony_tau, g0_pa, x, v, dt_prev,
+                         alive, dmg, fe, e_int, e_strain, dt_e, visc_h, visc_e, visc_diss)
+    return stable_step_factor(prony_g)
 
 
 @njit(cache=True)
 def viscoelastic_run(r, nr, conn, g_mean, volume, prony_g, prony_tau, g0_pa,
                      x, v, dt_prev, alive, dmg,
                      fe, e_int, e_strain, dt_e, visc_h, visc_e, visc_diss):
-    """Run r of nr of :func:`viscoelastic_forces` (a team's item): elements r ne // nr ..
-    (r + 1) ne // nr - 1, the same bits as the whole call on them. Returns the step's factor
+    """Run r of nr of :func:`viscoelastic_forces` (a team's item, or an iteration of its
+    parallel loop): elements r ne // nr .. (r + 1) ne // nr - 1. Returns the step's factor
     (-)."""
     coef = carray(stack_f64(_NSCRATCH), (MAX_TERMS, _NCOEF))
     _coefficients(prony_g, prony_tau, g0_pa, dt_prev, coef)
@@ -126,16 +125,6 @@ def _coefficients(prony_g, prony_tau, g0_pa, dt_prev, coef):
         coef[i, 1] = k * (-math.expm1(-r) / r if r > 0.0 else 1.0)
         coef[i, 2] = 0.5 / k
         coef[i, 3] = 0.5 * dt_prev / (k * prony_tau[i])
-
-
-@njit(parallel=True, cache=True)
-def _branches(conn, g_mean, volume, nt, coef, factor, x, v, dt_prev, alive, dmg, fe, e_int,
-              e_strain, dt_e, visc_h, visc_e, visc_diss):
-    """The element loop of :func:`viscoelastic_forces`; coef (MAX_TERMS, 4) the terms'
-    per-step coefficients."""
-    for e in prange(conn.shape[0]):
-        _branch(e, conn, g_mean, volume, nt, coef, factor, x, v, dt_prev, alive, dmg, fe,
-                e_int, e_strain, dt_e, visc_h, visc_e, visc_diss)
 
 
 @njit(cache=True, inline="always")
